@@ -43,3 +43,79 @@ def distribute(G, tau_r, actuated, weights) -> np.ndarray:
     A = np.einsum("tad,a,tae->tde", Ga, winv, Ga)  # G_aᵀ Ŵ⁻¹ G_a
     c = np.linalg.solve(A, tau_e[..., None])[..., 0]
     return winv * np.einsum("tad,td->ta", Ga, c)
+
+
+class Split:
+    """The split u = Ŵ⁻¹ M φ⁻¹ τ_e at every sample, with its first and second variations.
+
+    M = G_a, φ = Mᵀ Ŵ⁻¹ M, τ_e = Gᵀ τ_r; b = φ⁻¹ τ_e, so u = Ŵ⁻¹ M b (eqs. 64–73, with
+    eq. 75 corrected as in ERRATA.md: the derivatives here are taken of this closed
+    form, not of the print).
+
+    Args:
+        G: (T, n, d); tau_r: (T, n); actuated: (na,); weights: (na,).
+    """
+
+    def __init__(self, G, tau_r, actuated, weights):
+        self.G, self.tau_r, self.actuated = G, tau_r, np.asarray(actuated)
+        self.winv = 1.0 / np.asarray(weights, dtype=float)
+        self.M = G[:, self.actuated]
+        self.tau_e = np.einsum("tnd,tn->td", G, tau_r)
+        self.phi_inv = np.linalg.inv(np.einsum("tad,a,tae->tde", self.M, self.winv, self.M))
+        self.b = np.einsum("tde,te->td", self.phi_inv, self.tau_e)
+        self.u = self.winv * np.einsum("tad,td->ta", self.M, self.b)
+
+    def variations(self, dG, dtau):
+        """First variations along K tangents (dG, dτ_r): du and the pieces for :meth:`hvp`.
+
+        Args:
+            dG: (T, K, n, d); dtau: (T, K, n).
+        Returns:
+            du (T, K, na) and a state tuple for :meth:`second`.
+        """
+        dM = dG[:, :, self.actuated]
+        dte = np.einsum("tknd,tn->tkd", dG, self.tau_r) + np.einsum("tnd,tkn->tkd", self.G, dtau)
+        WM = self.winv[:, None] * self.M  # Ŵ⁻¹M (T, na, d)
+        dphi = np.einsum("tkad,tae->tkde", dM, WM)
+        dphi = dphi + np.swapaxes(dphi, -1, -2)
+        db = np.einsum(
+            "tde,tke->tkd", self.phi_inv, dte - np.einsum("tkde,te->tkd", dphi, self.b)
+        )
+        du = self.winv * (
+            np.einsum("tkad,td->tka", dM, self.b) + np.einsum("tad,tkd->tka", self.M, db)
+        )
+        return du, (dG, dtau, dM, dte, dphi, db, du)
+
+    def adjoint(self, lam):
+        """For s = Σ λ_k u_k: c = φ⁻¹MᵀŴ⁻¹λ, ∂s/∂τ_r = G c (T, n) and ∂s/∂G (T, n, d).
+
+        ds = (a − r)ᵀ dM b − uᵀ dM c + cᵀ dτ_e with a = Ŵ⁻¹λ and r = Ŵ⁻¹M c.
+        """
+        a = self.winv * lam
+        c = np.einsum("tde,tae,ta->td", self.phi_inv, self.M, a)
+        r = self.winv * np.einsum("tad,td->ta", self.M, c)
+        dsdG = np.einsum("tn,td->tnd", self.tau_r, c)
+        dsdG[:, self.actuated] += np.einsum("ta,td->tad", a - r, self.b)
+        dsdG[:, self.actuated] -= np.einsum("ta,td->tad", self.u, c)
+        return np.einsum("tnd,td->tn", self.G, c), dsdG, (a, c, r)
+
+    def second(self, state, adj):
+        """Σ_k λ_k d²u_k over every pair of the tangents of ``state``, (T, K, K)."""
+        dG, dtau, dM, dte, dphi, db, du = state
+        a, c, r = adj
+        WM = self.winv[:, None] * self.M
+        dc = np.einsum(
+            "tde,tke->tkd",
+            self.phi_inv,
+            np.einsum("tkad,ta->tkd", dM, a) - np.einsum("tkde,te->tkd", dphi, c),
+        )
+        dr = self.winv * np.einsum("tkad,td->tka", dM, c) + np.einsum("tad,tkd->tka", WM, dc)
+        Mb = np.einsum("tiad,td->tia", dM, self.b)
+        Mc = np.einsum("tiad,td->tia", dM, c)
+        H = -np.einsum("tja,tia->tij", dr, Mb) - np.einsum("tja,tia->tij", du, Mc)
+        H += np.einsum("ta,tiad,tjd->tij", a - r, dM, db)
+        H -= np.einsum("ta,tiad,tjd->tij", self.u, dM, dc)
+        H += np.einsum("tjd,tid->tij", dc, dte)
+        cross = np.einsum("td,tind,tjn->tij", c, dG, dtau)
+        H += cross + np.swapaxes(cross, 1, 2)
+        return 0.5 * (H + np.swapaxes(H, 1, 2))

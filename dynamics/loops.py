@@ -24,6 +24,7 @@ Shapes: q (T, n); residuals (T, r); Jacobians (T, r, n).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,24 +90,24 @@ class LoopClosure:
 
     Args:
         model: a model with equality ``connect``/``weld`` constraints (active ones are used).
-        independent: indices of the d independent joints, in spline order.
+        independent: indices of the d independent joints, in spline order; None picks
+            the DOF-sized subset of ``candidates`` whose J_w is best conditioned at q_ref
+            (the paper's note after eq. 46).
         q_ref: (n,) a pose where the loops are closed (the reference pose or a keyframe);
             it fixes the row selection and the assembly mode.
+        candidates: joint indices to pick from when ``independent`` is None (the
+            actuated joints); default all.
     Raises:
         ProblemError: the loops are not closed at q_ref, more independent joints are named
             than the mechanism has DOF, or they leave J_w singular.
     """
 
-    def __init__(self, model: Model, independent, q_ref):
+    def __init__(self, model: Model, independent, q_ref, candidates=None):
         self.model = model
         self.eqs = tuple(e for e in model.equalities if e.active)
         if not self.eqs:
             raise ProblemError(f"model {model.name!r}: no active loop closure")
         n = model.n
-        self.independent = np.asarray(independent, dtype=np.int64)
-        mask = np.zeros(n, dtype=bool)
-        mask[self.independent] = True
-        self.dependent = np.flatnonzero(~mask)
         # per loop: which joints move body1 and body2 (their chains to the root)
         self._moves = [
             (
@@ -129,6 +130,12 @@ class LoopClosure:
         rank = int(np.sum(diag > 1e-9 * max(1.0, diag.max(initial=0.0))))
         self.rows = np.sort(piv[:rank])
         self.dof = n - rank
+        if independent is None:
+            independent = self._choose(J[self.rows], candidates)
+        self.independent = np.asarray(independent, dtype=np.int64)
+        mask = np.zeros(n, dtype=bool)
+        mask[self.independent] = True
+        self.dependent = np.flatnonzero(~mask)
         d = self.independent.size
         if d > self.dof:
             raise ProblemError(
@@ -149,6 +156,29 @@ class LoopClosure:
                 f"is singular at the reference pose (σ_min = {sv.min():.3g}); choose another set"
             )
         self.q_ref = q_ref[0]
+
+    def _choose(self, J, candidates):
+        """The DOF-sized subset of ``candidates`` with the best-conditioned J_w at q_ref.
+
+        Ties go to the first subset in the candidates' order; the set is fixed once, since
+        splines over different independent sets are different trajectory families.
+        """
+        n, names = self.model.n, self.model.joint_names
+        candidates = list(range(n) if candidates is None else candidates)
+        best, best_s = None, 0.0
+        for subset in itertools.combinations(candidates, self.dof):
+            w = np.setdiff1d(np.arange(n), subset)
+            s = np.linalg.svd(J[:, w], compute_uv=False)
+            smin = s.min() / max(1.0, s.max()) if s.size else 1.0
+            if smin > best_s + 1e-12:
+                best, best_s = subset, smin
+        if best is None or best_s < SINGULAR_TOL:
+            raise ProblemError(
+                f"model {self.model.name!r}: no {self.dof} of the actuated joints "
+                f"{[names[i] for i in candidates]} leave a nonsingular J_w at the reference "
+                "pose; the mechanism cannot be driven by them"
+            )
+        return list(best)
 
     # -- residuals and Jacobians over all rows ------------------------------------------
 

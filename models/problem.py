@@ -312,22 +312,20 @@ def load_problem(name_or_path: str | os.PathLike) -> Problem:
     return parse_problem(data, str(path), base=path.parent)
 
 
-def _joint_vector(model: Model, names, table: dict, where: str, key: str, default, convert):
+def _joint_vector(model: Model, names, table: dict, where: str, key: str, default, convert,
+                  kind: str = "independent joint"):  # fmt: skip
     """Per-joint values from a name table, in model units; unknown names are errors."""
     unknown = sorted(set(table) - set(names))
     if unknown:
         raise ProblemError(
-            f"{where}: key '{key}.{unknown[0]}': no such independent joint; "
-            f"expected one of {list(names)}"
+            f"{where}: key '{key}.{unknown[0]}': no such {kind}; expected one of {list(names)}"
         )
     out = []
     for name in names:
         if name in table:
             out.append(convert(model.joint_types[model.joint_index(name)], table[name]))
         elif default is None:
-            raise ProblemError(
-                f"{where}: missing key '{key}.{name}' (every independent joint needs one)"
-            )
+            raise ProblemError(f"{where}: missing key '{key}.{name}' (every {kind} needs one)")
         else:
             out.append(default)
     return np.array(out, dtype=float)
@@ -341,9 +339,17 @@ def _to_si(joint_type: str, value):
 def build(problem: Problem, threads: int | None = None):
     """Load the model and assemble the objective of a problem.
 
+    A tree splines all its joints, each actuated.  A closed chain (MJCF equality
+    ``connect``/``weld``) splines its independent joints, named by the problem or, when
+    not, chosen among the actuated joints as the DOF-sized set with the best-conditioned
+    J_w at the reference pose (the keyframe, or qpos0); its torques are those of the
+    actuators (exactly or redundantly actuated).  Passive joints with an MJCF range are
+    refused: control-point bounds cannot reach them and a soft penalty would change the
+    problem without saying so.
+
     Returns:
-        A :class:`dynamics.objective.TrajectoryObjective` with the loaded
-        ``model`` and ``problem`` attached.
+        A :class:`dynamics.objective.TrajectoryObjective` with the loaded ``model``,
+        ``problem`` and, for a closed chain, ``loop`` attached.
     Raises:
         ProblemError / ModelError: with the file and key at fault.
     """
@@ -355,60 +361,73 @@ def build(problem: Problem, threads: int | None = None):
         model = load_mjcf(problem.mjcf)
     except LieNewtonError as e:
         raise ProblemError(f"{where}: key 'mjcf': {e}") from None
-    if model.equalities:
-        raise ProblemError(
-            f"{where}: model {problem.mjcf} has loop closures (equality constraints); "
-            "closed chains are not solved by this version yet (trees only)"
-        )
-    names = model.joint_names
-    if problem.independent and set(problem.independent) != set(names):
-        raise ProblemError(
-            f"{where}: key 'independent': a tree's independent joints are all of its joints "
-            f"{list(names)}, got {list(problem.independent)}"
-        )
+    all_names = model.joint_names
     if problem.keyframe is not None and problem.keyframe not in dict(model.keyframes):
         raise ProblemError(
             f"{where}: key 'keyframe': no keyframe {problem.keyframe!r} in {problem.mjcf}; "
             f"keyframes are {[k for k, _ in model.keyframes]}"
         )
-    if model.actuators:
-        driven = {a.joint for a in model.actuators}
-        idle = [names[j] for j in range(model.n) if j not in driven]
-        if idle:
+    loop = None
+    if model.equalities:
+        loop = _closed_chain(problem, model, where)
+        names = tuple(all_names[i] for i in loop.independent)
+        actuated = [a.joint for a in model.actuators]
+    else:
+        names = all_names
+        if problem.independent and set(problem.independent) != set(names):
             raise ProblemError(
-                f"{where}: joints {idle} of {problem.mjcf} have no actuator; an underactuated "
-                "tree cannot follow an arbitrary spline (add <motor> actuators)"
+                f"{where}: key 'independent': a tree's independent joints are all of its "
+                f"joints {list(names)}, got {list(problem.independent)}"
             )
+        if model.actuators:
+            driven = {a.joint for a in model.actuators}
+            idle = [names[j] for j in range(model.n) if j not in driven]
+            if idle:
+                raise ProblemError(
+                    f"{where}: joints {idle} of {problem.mjcf} have no actuator; an "
+                    "underactuated tree cannot follow an arbitrary spline (add <motor> "
+                    "actuators)"
+                )
+        actuated = list(range(model.n))
+    index = [model.joint_index(j) for j in names]
+    act_names = [all_names[j] for j in actuated]
+    kind = "independent joint"
     q0 = _joint_vector(model, names, problem.start, where, "start", None, _to_si)
     qf = _joint_vector(model, names, problem.end, where, "end", None, _to_si)
-    w = _joint_vector(model, names, problem.weights, where, "cost.weights", 1.0, lambda t, v: v)
+    akind = "actuated joint" if loop is not None else kind
+    w = _joint_vector(
+        model, act_names, problem.weights, where, "cost.weights", 1.0, lambda t, v: v, akind
+    )
     if np.any(w <= 0):
         raise ProblemError(f"{where}: key 'cost.weights': expected weights > 0, got {w.tolist()}")
     lim = _joint_vector(
-        model, names, problem.torque_limits, where, "cost.torque_limits", np.inf, lambda t, v: v
-    )
+        model, act_names, problem.torque_limits, where, "cost.torque_limits", np.inf,
+        lambda t, v: v, akind,
+    )  # fmt: skip
     if np.any(lim <= 0):
         raise ProblemError(f"{where}: key 'cost.torque_limits': expected limits > 0")
     ext = _joint_vector(
-        model, names, problem.external_torques, where, "external_torques", 0.0, lambda t, v: v
-    )
-    lo = np.where(model.limited, model.range[:, 0], -np.inf)
-    hi = np.where(model.limited, model.range[:, 1], np.inf)
+        model, all_names, problem.external_torques, where, "external_torques", 0.0,
+        lambda t, v: v, "joint",
+    )  # fmt: skip
+    lo = np.where(model.limited, model.range[:, 0], -np.inf)[index]
+    hi = np.where(model.limited, model.range[:, 1], np.inf)[index]
     for name, (a, b) in problem.bounds.items():
         if name not in names:
             raise ProblemError(
                 f"{where}: key 'bounds.{name}': no such independent joint; "
                 f"expected one of {list(names)}"
             )
-        j = model.joint_index(name)
-        lo[j], hi[j] = _to_si(model.joint_types[j], a), _to_si(model.joint_types[j], b)
+        j = names.index(name)
+        t = model.joint_types[model.joint_index(name)]
+        lo[j], hi[j] = _to_si(t, a), _to_si(t, b)
     for label, pose in (("start", q0), ("end", qf)):
         bad = np.flatnonzero((pose < lo) | (pose > hi))
         if bad.size:
             j = bad[0]
             raise ProblemError(
-                f"{where}: key '{label}.{names[j]}': pose {pose[j]:.6g} lies outside the joint's "
-                f"bounds [{lo[j]:.6g}, {hi[j]:.6g}] (SI units)"
+                f"{where}: key '{label}.{names[j]}': pose {pose[j]:.6g} lies outside the "
+                f"joint's bounds [{lo[j]:.6g}, {hi[j]:.6g}] (SI units)"
             )
     try:
         spline = ClampedBSpline.uniform(problem.control_points, problem.degree, problem.t_f)
@@ -435,7 +454,14 @@ def build(problem: Problem, threads: int | None = None):
             cols.append(_to_si(model.joint_types[model.joint_index(name)], vals))
         x0 = np.stack(cols, axis=1).ravel()
     cost = TorqueCost(w, lim, problem.limit_weight)
-    stage = TreeTorques(model, ext if np.any(ext) else None, threads=threads)
+    tau_ext = ext if np.any(ext) else None
+    if loop is None:
+        stage = TreeTorques(model, tau_ext, threads=threads)
+    else:
+        from dynamics.closed_chain import ClosedChainTorques
+
+        _check_closes(loop, q0, qf, where)
+        stage = ClosedChainTorques(model, loop, actuated, w, tau_ext, threads=threads)
     try:
         obj = TrajectoryObjective(
             stage, spline, quad, q0, qf, cost,
@@ -444,5 +470,72 @@ def build(problem: Problem, threads: int | None = None):
         )  # fmt: skip
     except ProblemError as e:
         raise ProblemError(f"{where}: {e}") from None
-    obj.model, obj.problem = model, problem
+    obj.model, obj.problem, obj.loop = model, problem, loop
+    obj.actuated_names = tuple(act_names)
     return obj
+
+
+def _closed_chain(problem: Problem, model: Model, where: str):
+    """The problem's loop closures and independent joints (see :func:`build`)."""
+    from dynamics.loops import LoopClosure
+
+    names = model.joint_names
+    motors = [a for a in model.actuators]
+    if not motors:
+        raise ProblemError(
+            f"{where}: model {problem.mjcf} has loop closures but no actuators; name the "
+            "driven joints with <motor joint=...>"
+        )
+    actuated = [a.joint for a in motors]
+    for j in problem.independent:
+        if j not in names:
+            raise ProblemError(
+                f"{where}: key 'independent': no joint {j!r} in {problem.mjcf}; "
+                f"joints are {list(names)}"
+            )
+    indep = [model.joint_index(j) for j in problem.independent] or None
+    if indep is not None:
+        idle = [names[j] for j in indep if j not in actuated]
+        if idle:
+            raise ProblemError(
+                f"{where}: key 'independent': joints {idle} are not actuated; the "
+                f"independent joints are a subset of the actuated ones "
+                f"{[names[j] for j in actuated]}"
+            )
+    q_ref = dict(model.keyframes)[problem.keyframe] if problem.keyframe else model.qpos0
+    try:
+        loop = LoopClosure(model, indep, q_ref, candidates=actuated)
+    except ProblemError as e:
+        key = "independent" if indep is not None else "keyframe"
+        raise ProblemError(f"{where}: key '{key}': {e}") from None
+    if len(actuated) < loop.dof:
+        raise ProblemError(
+            f"{where}: model {problem.mjcf} has {loop.dof} DOF but only {len(actuated)} "
+            "actuators: an underactuated chain cannot follow an arbitrary spline"
+        )
+    ranged = [names[j] for j in loop.dependent if model.limited[j]]
+    if ranged:
+        raise ProblemError(
+            f"{where}: the dependent joints {ranged} of {problem.mjcf} have MJCF ranges, "
+            "which control-point bounds cannot enforce; remove the ranges (this version "
+            "does not penalise dependent-joint limits)"
+        )
+    return loop
+
+
+def _check_closes(loop, q0, qf, where: str) -> None:
+    """The loops close at the start and end poses, reached by continuation from q_ref."""
+    from models.errors import LoopClosureError
+
+    y_ref = loop.q_ref[loop.independent]
+    path = [("start", y_ref, q0), ("end", q0, qf)]
+    for label, a, b in path:
+        y = a + np.linspace(0.0, 1.0, 41)[:, None] * (b - a)
+        try:
+            loop.solve(y)
+        except LoopClosureError as e:
+            raise ProblemError(
+                f"{where}: key '{label}': the loops cannot be closed at the {label} pose, "
+                f"reached from the {'reference pose' if label == 'start' else 'start'} "
+                f"along a straight line: {e}"
+            ) from None

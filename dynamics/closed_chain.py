@@ -1,0 +1,175 @@
+"""Stage for a closed chain: z = (y, ẏ, ÿ) of the independent joints ↦ actuated torques u.
+
+The chain of ../shared/DESIGN.md, per sample:
+
+    z ──(loops, implicit)──> x = (q, q̇, q̈), G ──(tree ID)──> τ_r ──(split)──> u
+
+* loops (section III-C): h(q) = 0 is solved for the dependent joints; q̇ = G ẏ and
+  q̈ = G ÿ + D²q[ẏ, ẏ].  Their derivatives with respect to z need D²q, D³q and
+  D⁴q[·, ·, ẏ, ẏ] of the implicit map q(y), from :mod:`dynamics.loop_taylor`;
+* tree ID: τ_r = ID(q, q̇, q̈) − τ_ext, the reduced system (eqs. 29–31), with its exact
+  first and contracted second derivatives from :mod:`dynamics.fast`;
+* split (eqs. 61, 64–73): the weighted minimum-norm u with G_aᵀ u = Gᵀ τ_r
+  (:class:`dynamics.actuation.Split`); exactly actuated chains are its square case.
+
+With weights λ on u, s = λᵀu has ∂s/∂τ_r = ν = G φ⁻¹ G_aᵀ Ŵ⁻¹ λ, so the tree kernel is
+run once with weights ν, and (the generic second-order chain rule)
+
+    ∇²_z s = X_zᵀ (Σ ν_k ∇²τ_r,k) X_z + Σ μ ∂²(x, G)/∂z² + d²s_split[(∂G, ∂τ_r)(z), ·],
+
+with μ = ((∂τ_r/∂x)ᵀν, ∂s/∂G).  These replace the paper's eqs. 62–63 and 74–78 (whose
+eq. 75 is wrong for more than one redundant actuator, ERRATA.md); central differences
+decide, in tests/test_closed_chain_derivatives.py.
+
+The split minimises only Σ w_k u_k² with the cost's weights; a soft torque-limit penalty
+added to the cost is not minimised by it (the penalty still acts through the spline).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dynamics import fast
+from dynamics.actuation import Split
+from dynamics.loop_taylor import LoopDerivatives
+from dynamics.loops import LoopClosure
+from models.errors import LoopClosureError
+from models.model import Model
+
+
+class ClosedChainTorques:
+    """Stage u(z) for a closed chain; the tree's :class:`dynamics.objective.TreeTorques` twin.
+
+    Args:
+        model: the tree with its loop-closing equalities.
+        loop: the loop closures with the independent joints (the spline's joints).
+        actuated: (na,) joint indices of the actuated joints, in u's order; ⊇ independent.
+        weights: (na,) Ŵ of the split (the cost's weights).
+        tau_ext: (n,) constant external joint torques, or None.
+    Attributes:
+        n_in: d; n_out: na.
+    """
+
+    def __init__(self, model: Model, loop: LoopClosure, actuated, weights, tau_ext=None,
+                 threads: int | None = None):  # fmt: skip
+        self.model, self.loop = model, loop
+        self.actuated = np.asarray(actuated, dtype=np.int64)
+        self.weights = np.asarray(weights, dtype=float)
+        self.tau_ext = None if tau_ext is None else np.asarray(tau_ext, dtype=float)
+        self.threads = threads
+        self.n_in, self.n_out = loop.independent.size, self.actuated.size
+        self.derivs = LoopDerivatives(loop)
+        self._last = None  # (y, q) of the last closed trajectory: the next warm start
+        ref = loop.jacobian(loop.q_ref[None])[0][:, loop.dependent]
+        self._det_sign = np.sign(np.linalg.det(ref))
+
+    # -- loops ------------------------------------------------------------------------
+
+    def close(self, y) -> np.ndarray:
+        """q (Ns, n) with the loops closed at every sample, in the reference assembly mode.
+
+        Warm-started all at once from the last trajectory of the same length; the result
+        is kept only if every sample keeps the sign of det J_w of the reference pose (the
+        two assembly modes of a four-bar lie on either side of det J_w = 0); otherwise, and
+        on the first call, the samples are solved in time order from the reference pose.
+        """
+        y = np.asarray(y, dtype=float)
+        q = None
+        if self._last is not None and self._last.shape == (y.shape[0], self.model.n):
+            try:
+                q = self.loop.solve(y, w0=self._last[:, self.loop.dependent])
+            except LoopClosureError:
+                q = None
+            if q is not None and not self._same_mode(q):
+                q = None
+        if q is None:
+            q = self.loop.solve(y)
+        self.loop.check_conditioning(q)
+        self._last = q
+        return q
+
+    def _same_mode(self, q) -> bool:
+        Jw = self.loop.jacobian(q)[:, :, self.loop.dependent]
+        return bool(np.all(np.sign(np.linalg.det(Jw)) == self._det_sign))
+
+    def states(self, y, yd, ydd):
+        """q, q̇, q̈ (Ns, n) of all joints, G (Ns, n, d) and J_w⁻¹."""
+        q = self.close(y)
+        G, Jw_inv = self.derivs.first(q)
+        qd = np.einsum("tnd,td->tn", G, yd)
+        gamma = np.zeros_like(qd)
+        gamma[:, self.loop.dependent] = -np.einsum("trs,ts->tr", Jw_inv, self.loop.bias(q, qd))
+        qdd = np.einsum("tnd,td->tn", G, ydd) + gamma
+        return q, qd, qdd, G, Jw_inv
+
+    # -- the stage --------------------------------------------------------------------
+
+    def value(self, y, yd, ydd) -> np.ndarray:
+        """u (Ns, na)."""
+        q, qd, qdd, G, _ = self.states(y, yd, ydd)
+        tau_r = fast.inverse_dynamics(self.model, q, qd, qdd, self.tau_ext, self.threads)
+        return Split(G, tau_r, self.actuated, self.weights).u
+
+    def _tangents(self, y, yd, ydd, level):
+        """The loop map's Jacobian X_z (Ns, 3n, 3d), ∂G/∂z (Ns, 3d, n, d) and derivatives."""
+        q, qd, qdd, G, Jw_inv = self.states(y, yd, ydd)
+        T, n, d = q.shape[0], self.model.n, self.n_in
+        if level == 1:
+            D2, D3vv = self.derivs.derivatives(q, yd, G, Jw_inv, 1)
+            D3 = D4vv = None
+        else:
+            D2, D3, D4vv = self.derivs.derivatives(q, yd, G, Jw_inv, 2)
+            D3vv = np.einsum("tnabc,tb,tc->tna", D3, yd, yd)
+        D2v = np.einsum("tnac,tc->tna", D2, yd)
+        X = np.zeros((T, 3 * n, 3 * d))
+        X[:, :n, :d] = G
+        X[:, n : 2 * n, :d] = D2v
+        X[:, n : 2 * n, d : 2 * d] = G
+        X[:, 2 * n :, :d] = np.einsum("tnac,tc->tna", D2, ydd) + D3vv
+        X[:, 2 * n :, d : 2 * d] = 2 * D2v
+        X[:, 2 * n :, 2 * d :] = G
+        dG = np.zeros((T, 3 * d, n, d))
+        dG[:, :d] = np.transpose(D2, (0, 2, 1, 3))  # ∂G[:, c]/∂y_a = D²q[a, c]
+        return (q, qd, qdd, G), X, dG, (D2, D3, D4vv)
+
+    def jacobian(self, y, yd, ydd):
+        """u (Ns, na) and ∂u/∂z (Ns, na, 3d)."""
+        (q, qd, qdd, G), X, dG, _ = self._tangents(y, yd, ydd, 1)
+        tau_r, dtau, _ = fast._run(self.model, q, qd, qdd, None, 1, self.threads, self.tau_ext)
+        split = Split(G, tau_r, self.actuated, self.weights)
+        du, _ = split.variations(dG, np.swapaxes(dtau @ X, 1, 2))
+        return split.u, np.swapaxes(du, 1, 2)
+
+    def second(self, y, yd, ydd, lam):
+        """u, ∂u/∂z and Σ_k λ_k ∂²u_k/∂z² (Ns, 3d, 3d), for weights λ (Ns, na)."""
+        (q, qd, qdd, G), X, dG, (D2, D3, D4vv) = self._tangents(y, yd, ydd, 2)
+        n, d = self.model.n, self.n_in
+        tau_r = fast.inverse_dynamics(self.model, q, qd, qdd, self.tau_ext, self.threads)
+        split = Split(G, tau_r, self.actuated, self.weights)
+        nu, dsdG, adj = split.adjoint(lam)
+        _, dtau, Hnu = fast.second_order(
+            self.model, q, qd, qdd, nu, self.tau_ext, self.threads
+        )
+        dtz = np.swapaxes(dtau @ X, 1, 2)  # (Ns, 3d, n)
+        du, state = split.variations(dG, dtz)
+        H = np.swapaxes(X, 1, 2) @ Hnu @ X + split.second(state, adj)
+        # Σ μ ∂²x/∂z² + Σ μ_G ∂²G/∂z² (the loop map's curvature)
+        mu = np.einsum("tn,tnk->tk", nu, dtau)
+        mq, mqd, mqdd = mu[:, :n], mu[:, n : 2 * n], mu[:, 2 * n :]
+        D3v = np.einsum("tnabc,tc->tnab", D3, yd)
+        yy = (
+            np.einsum("tn,tnab->tab", mq, D2)
+            + np.einsum("tn,tnab->tab", mqd, D3v)
+            + np.einsum("tn,tnabc,tc->tab", mqdd, D3, ydd)
+            + np.einsum("tn,tnab->tab", mqdd, D4vv)
+            + np.einsum("tnc,tnabc->tab", dsdG, D3)
+        )
+        y_yd = np.einsum("tn,tnab->tab", mqd, D2) + 2 * np.einsum("tn,tnab->tab", mqdd, D3v)
+        y_ydd = np.einsum("tn,tnab->tab", mqdd, D2)
+        H[:, :d, :d] += yy
+        H[:, :d, d : 2 * d] += y_yd
+        H[:, d : 2 * d, :d] += np.swapaxes(y_yd, 1, 2)
+        H[:, :d, 2 * d :] += y_ydd
+        H[:, 2 * d :, :d] += np.swapaxes(y_ydd, 1, 2)
+        H[:, d : 2 * d, d : 2 * d] += 2 * y_ydd
+        return split.u, np.swapaxes(du, 1, 2), H
