@@ -59,48 +59,44 @@ class ClosedChainTorques:
         self.threads = threads
         self.n_in, self.n_out = loop.independent.size, self.actuated.size
         self.derivs = LoopDerivatives(loop)
-        self._last = None  # (y, q) of the last closed trajectory: the next warm start
-        ref = loop.jacobian(loop.q_ref[None])[0][:, loop.dependent]
-        self._det_sign = np.sign(np.linalg.det(ref))
+        self._first = None  # dependent joints at the first sample of the last solve
+        self._states = None
 
     # -- loops ------------------------------------------------------------------------
 
-    def close(self, y) -> np.ndarray:
-        """q (Ns, n) with the loops closed at every sample, in the reference assembly mode.
+    def close(self, y):
+        """q (Ns, n) with the loops closed at every sample, in the reference assembly mode,
+        and the loop Jacobian J (Ns, r, n) there.
 
-        Warm-started all at once from the last trajectory of the same length; the result
-        is kept only if every sample keeps the sign of det J_w of the reference pose (the
-        two assembly modes of a four-bar lie on either side of det J_w = 0); otherwise, and
-        on the first call, the samples are solved in time order from the reference pose.
+        The assembly mode is the one reached by continuation in time (each sample
+        warm-started from the previous one), the first sample from the first sample of
+        the previous call, or from the reference pose.  Raises LoopClosureError where
+        Newton fails or J_w becomes singular.
         """
-        y = np.asarray(y, dtype=float)
-        q = None
-        if self._last is not None and self._last.shape == (y.shape[0], self.model.n):
-            try:
-                q = self.loop.solve(y, w0=self._last[:, self.loop.dependent])
-            except LoopClosureError:
-                q = None
-            if q is not None and not self._same_mode(q):
-                q = None
-        if q is None:
-            q = self.loop.solve(y)
-        self.loop.check_conditioning(q)
-        self._last = q
-        return q
-
-    def _same_mode(self, q) -> bool:
-        Jw = self.loop.jacobian(q)[:, :, self.loop.dependent]
-        return bool(np.all(np.sign(np.linalg.det(Jw)) == self._det_sign))
+        q = self.loop.solve(y, start=self._first)
+        J = self.loop.jacobian(q)
+        self.loop.check_conditioning(q, J[:, :, self.loop.dependent])
+        self._first = q[0, self.loop.dependent].copy()
+        return q, J
 
     def states(self, y, yd, ydd):
-        """q, q̇, q̈ (Ns, n) of all joints, G (Ns, n, d) and J_w⁻¹."""
-        q = self.close(y)
-        G, Jw_inv = self.derivs.first(q)
+        """q, q̇, q̈ (Ns, n) of all joints, G (Ns, n, d) and J_w⁻¹ (Ns, r, r).
+
+        The last result is kept: the objective asks for u and then for its derivatives
+        at the same nodes.
+        """
+        key = (y.tobytes(), yd.tobytes(), ydd.tobytes())
+        if self._states is not None and self._states[0] == key:
+            return self._states[1]
+        q, J = self.close(y)
+        G, Jw_inv = self.derivs.first(q, J)
         qd = np.einsum("tnd,td->tn", G, yd)
         gamma = np.zeros_like(qd)
         gamma[:, self.loop.dependent] = -np.einsum("trs,ts->tr", Jw_inv, self.loop.bias(q, qd))
         qdd = np.einsum("tnd,td->tn", G, ydd) + gamma
-        return q, qd, qdd, G, Jw_inv
+        out = (q, qd, qdd, G, Jw_inv)
+        self._states = (key, out)
+        return out
 
     # -- the stage --------------------------------------------------------------------
 

@@ -154,19 +154,22 @@ class LoopDerivatives:
 
     Args:
         loop: the loop closures and the split into independent y and dependent w.
+        fast: use the compiled one-sweep Taylor kernel (:mod:`dynamics.loop_kernel`);
+            False runs the plain numpy reference :func:`implicit_taylor`.
     """
 
-    def __init__(self, loop: LoopClosure):
+    def __init__(self, loop: LoopClosure, fast: bool = True):
         self.loop = loop
+        self.fast = fast
         d = loop.independent.size
         self.d = d
         self._pairs = _multisets(d, 2)
         self._triples = _multisets(d, 3)
 
-    def first(self, q):
-        """G (T, n, d) and J_w⁻¹ (T, r, r) at closed poses q."""
+    def first(self, q, J=None):
+        """G (T, n, d) and J_w⁻¹ (T, r, r) at closed poses q (J (T, r, n) if known)."""
         loop = self.loop
-        J = loop.jacobian(q)
+        J = loop.jacobian(q) if J is None else J
         Jw_inv = np.linalg.inv(J[:, :, loop.dependent])
         T, d = q.shape[0], self.d
         G = np.zeros((T, loop.model.n, d))
@@ -210,7 +213,10 @@ class LoopDerivatives:
             base = eye[list(ms)].sum(0) if ms else np.zeros(d)
             add((ms, g), base[None] + g * vhat)
         order = 4 if level == 2 else 3
-        c = implicit_taylor(self.loop, q, G, Jw_inv, np.stack(dirs, axis=1), order)
+        taylor = implicit_taylor
+        if self.fast:
+            from dynamics.loop_kernel import implicit_taylor_fast as taylor
+        c = taylor(self.loop, q, G, Jw_inv, np.stack(dirs, axis=1), order)
 
         def Q(m, ms, g=0):
             """D^m q[x, …, x] at x = Σ e_ms + g v̂, (T, n); zero at x = 0."""

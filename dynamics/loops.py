@@ -156,6 +156,7 @@ class LoopClosure:
                 f"is singular at the reference pose (σ_min = {sv.min():.3g}); choose another set"
             )
         self.q_ref = q_ref[0]
+        self._compiled = None  # dynamics.loop_kernel.CompiledLoops, built on first solve
 
     def _choose(self, J, candidates):
         """The DOF-sized subset of ``candidates`` with the best-conditioned J_w at q_ref.
@@ -298,17 +299,21 @@ class LoopClosure:
         """J̇ q̇, (T, r)."""
         return self._bias_all(q, qd)[:, self.rows]
 
-    def solve(self, y, w0=None) -> np.ndarray:
+    def solve(self, y, w0=None, start=None, fast: bool = True) -> np.ndarray:
         """Close the loops at every sample: q with q[:, independent] = y.
 
         Newton's method on h(y, w) = 0, one more step after ‖h‖ < NEWTON_TOL.  Without
         ``w0`` the samples are solved in time order, each warm-started from the previous
-        one and the first from the reference pose (its assembly mode); with ``w0``
-        (T, n − d), all samples start from it at once.
+        one (continuation in time) and the first from ``start`` (default: the reference
+        pose's dependent joints, hence its assembly mode); with ``w0`` (T, n − d), all
+        samples start from it at once.
 
         Args:
             y: (T, d) independent joint positions.
             w0: optional (T, n − d) starting guess for the dependent joints.
+            start: optional (n − d,) start of the first sample of a continuation.
+            fast: use the compiled kernel (:mod:`dynamics.loop_kernel`); False runs the
+                numpy reference.
         Returns:
             q (T, n).
         Raises:
@@ -317,9 +322,27 @@ class LoopClosure:
         """
         y = np.asarray(y, dtype=float)
         T = y.shape[0]
+        first = self.q_ref[self.dependent] if start is None else np.asarray(start, float)
+        if fast:
+            if self._compiled is None:
+                from dynamics.loop_kernel import CompiledLoops
+
+                self._compiled = CompiledLoops(self)
+            seq = w0 is None
+            q, err, bad = self._compiled.newton(
+                y, first[None] if seq else w0, seq, NEWTON_TOL, NEWTON_MAX_ITER
+            )
+            if bad >= 0:
+                names = [self.model.joint_names[i] for i in self.dependent]
+                raise LoopClosureError(
+                    f"loop closure did not converge at sample {bad} (residual "
+                    f"{-1.0 - err[bad]:.3g} after at most {NEWTON_MAX_ITER} Newton steps, or "
+                    f"J_w singular); dependent joints {names}"
+                )
+            return q
         if w0 is None:
             out = np.empty((T, self.model.n))
-            w = self.q_ref[self.dependent][None]
+            w = first[None]
             for t in range(T):
                 out[t : t + 1] = self._newton(y[t : t + 1], w, t0=t)
                 w = out[t : t + 1, self.dependent]
@@ -359,9 +382,12 @@ class LoopClosure:
             f"after {NEWTON_MAX_ITER} Newton steps); dependent joints {names}"
         )
 
-    def check_conditioning(self, q) -> np.ndarray:
-        """σ_min of J_w at every sample, (T,); LoopClosureError where it collapses."""
-        Jw = self.jacobian(q)[:, :, self.dependent]
+    def check_conditioning(self, q, Jw=None) -> np.ndarray:
+        """σ_min of J_w at every sample, (T,); LoopClosureError where it collapses.
+
+        ``Jw`` (T, r, r), if given, is J_w at q (saves recomputing it).
+        """
+        Jw = self.jacobian(q)[:, :, self.dependent] if Jw is None else Jw
         sv = np.linalg.svd(Jw, compute_uv=False)
         smin = sv.min(axis=1)
         bad = np.flatnonzero(smin < SINGULAR_TOL * np.maximum(1.0, sv.max(axis=1)))

@@ -26,8 +26,17 @@
       parallelogram makes the forearm parallel to the reversed crank, so
       elbow = joint3 exactly and the forearm's absolute pitch is
       joint2 + joint3; coupler = -joint3 keeps the coupler parallel to L2.
-  The parallelogram flattens (singular) at joint3 = 0 or 180 deg; the motion
-  (joint3 from 120 to 70 deg) stays far from both.
+  The parallelogram flattens (singular) at joint3 = 0 or 180 deg, where it can
+  switch to the crossed assembly mode; the straight-line motion (joint3 from 120
+  to 70 deg) stays far from both.
+
+  Ranges of the actuated joints (they become control-point bounds, eq. 7):
+  joint3 in [15, 165] deg keeps the parallelogram 15 deg or more from its flat
+  configurations (sigma_min(J_w) >= 0.039); without it the unconstrained
+  minimum-torque motion folds the crank to joint3 = 178.6 deg (measured), at the
+  singularity.  joint2 in [-60, 60] deg keeps the elbow above the floor
+  (0.5 - 0.5 sin 60 = 0.067 m); joint1 in [-170, 170] deg is a typical base
+  yaw stop.
 
   Reference pose.  Every joint's `ref` is its value in the start pose of the
   problem, and each body is drawn turned by that same angle about the joint
@@ -59,14 +68,14 @@
     <!-- L1: base column, 3 kg, 0.5 m tall, radius 0.05 m, yawing about z.
          Drawn at joint1 = ref = -30 deg. -->
     <body name="base" axisangle="0 0 1 -30">
-      <joint name="joint1" axis="0 0 1" ref="-30"/>
+      <joint name="joint1" axis="0 0 1" ref="-30" range="-170 170"/>
       <!-- I_zz = 3*0.05^2/2 = 0.00375; I_xx = I_yy = 3*(3*0.05^2 + 0.5^2)/12 = 0.064375 -->
       <inertial pos="0 0 0.25" mass="3" diaginertia="0.064375 0.064375 0.00375"/>
       <geom fromto="0 0 0 0 0 0.5" size="0.05" rgba="0.5 0.5 0.5 1"/>
       <!-- L2: upper arm, 2 kg, 0.5 m along +x, centre of mass mid-link.
            Drawn at joint2 = ref = -30 deg (30 deg below the horizontal). -->
       <body name="upper_arm" pos="0 0 0.5" axisangle="0 -1 0 -30">
-        <joint name="joint2" ref="-30"/>
+        <joint name="joint2" ref="-30" range="-60 60"/>
         <!-- I_xx = 2*0.025^2/2 = 0.000625; I_yy = I_zz = 2*(3*0.025^2 + 0.5^2)/12 -->
         <inertial pos="0.25 0 0" mass="2" diaginertia="0.000625 0.04197916666666667 0.04197916666666667"/>
         <geom fromto="0 0 0 0.5 0 0"/>
@@ -74,7 +83,7 @@
              of mass mid-crank.  Drawn at joint3 = ref = 120 deg, i.e. the
              crank hangs straight down (absolute pitch -30 + 120 + 180 = 270 deg). -->
         <body name="crank" axisangle="0 -1 0 120">
-          <joint name="joint3" ref="120"/>
+          <joint name="joint3" ref="120" range="15 165"/>
           <!-- I_xx = 1*0.025^2/2 = 0.0003125; I_yy = I_zz = 1*(3*0.025^2 + 0.15^2)/12 -->
           <inertial pos="-0.075 0 0" mass="1" diaginertia="0.0003125 0.00203125 0.00203125"/>
           <geom fromto="0 0 0 -0.15 0 0" rgba="0.8 0.4 0.3 1"/>

@@ -1,0 +1,485 @@
+"""Fast path of :func:`dynamics.loop_taylor.implicit_taylor`: one compiled pass per direction.
+
+The reference recomputes the residual's Taylor series from scratch for every order.  Here
+the orders are filled in one sweep: the m-th coefficient of h depends on c_m only through
+J c_m, which enters the twists' (m−1)-th coefficient as Σ_{j ⪯ k} S_j · m c_{m,j}
+(eq. 80's Jacobian columns).  So coefficient m is computed with c_m = 0, the dependent
+part solved as c_m = −J_w⁻¹ h_m, and the twist, anchor and rotation coefficients of
+order m are corrected by that increment; nothing is recomputed.  Tested against the
+reference in tests/test_loop_taylor.py.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from dynamics.loops import LoopClosure, kinematics
+
+_opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
+
+
+@nb.njit(inline="always", **_opts)
+def _bracket_acc(x, y, scale, out):
+    """out += scale · [x, y] for twists (ω, v)."""
+    out[0] += scale * (x[1] * y[2] - x[2] * y[1])
+    out[1] += scale * (x[2] * y[0] - x[0] * y[2])
+    out[2] += scale * (x[0] * y[1] - x[1] * y[0])
+    out[3] += scale * (x[1] * y[5] - x[2] * y[4] + x[4] * y[2] - x[5] * y[1])
+    out[4] += scale * (x[2] * y[3] - x[0] * y[5] + x[5] * y[0] - x[3] * y[2])
+    out[5] += scale * (x[0] * y[4] - x[1] * y[3] + x[3] * y[1] - x[4] * y[0])
+
+
+@nb.njit(inline="always", **_opts)
+def _point_step(Vf, p, m, out):
+    """out = (Σ_{i<m} ω_i × p_{m−1−i} + v_{m−1}) / m, coefficient m of a body point."""
+    for a in range(3):
+        out[a] = Vf[m - 1, 3 + a]
+    for i in range(m):
+        w = Vf[i]
+        x = p[m - 1 - i]
+        out[0] += w[1] * x[2] - w[2] * x[1]
+        out[1] += w[2] * x[0] - w[0] * x[2]
+        out[2] += w[0] * x[1] - w[1] * x[0]
+    for a in range(3):
+        out[a] /= m
+
+
+@nb.njit(inline="always", **_opts)
+def _rot_step(Vf, R, m, out):
+    """out = Σ_{i<m} [ω_i] R_{m−1−i} / m, coefficient m of a body rotation."""
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = 0.0
+    for i in range(m):
+        w = Vf[i]
+        X = R[m - 1 - i]
+        for b in range(3):
+            out[0, b] += w[1] * X[2, b] - w[2] * X[1, b]
+            out[1, b] += w[2] * X[0, b] - w[0] * X[2, b]
+            out[2, b] += w[0] * X[1, b] - w[1] * X[0, b]
+    for a in range(3):
+        for b in range(3):
+            out[a, b] /= m
+
+
+@nb.njit(**_opts)
+def _taylor(parent, S, c1, Jw_inv, dep, eq_kind, eq_frames, P0, R0, relrot, row_sel, order, out):
+    """Coefficients 2…order of q along every direction.
+
+    Args:
+        parent (n,); S (T, n, 6) space screws; c1 (T, D, n) first coefficients;
+        Jw_inv (T, r, r); dep (nw,) dependent joints; eq_kind (ne,) 0 connect, 1 weld;
+        eq_frames (ne, 2) joint frames moving body1 and body2 (−1: world);
+        P0 (T, ne, 2, 3) the anchors a₁, a₂; R0 (T, ne, 2, 3, 3) rotations R₁, R₂;
+        relrot (ne, 3, 3); row_sel (r,) selected rows of the stacked residual.
+        out (order + 1, T, D, n) receives the coefficients (entries 0, 1 untouched).
+    """
+    T, n = S.shape[0], S.shape[1]
+    D = c1.shape[1]
+    ne = eq_kind.shape[0]
+    M = order
+    nrow = 0
+    for e in range(ne):
+        nrow += 3 if eq_kind[e] == 0 else 6
+    r = row_sel.shape[0]
+    s = np.zeros((n, M, 6))
+    V = np.zeros((n, M, 6))
+    Pinc = np.zeros((n, 6))
+    c = np.zeros((M + 1, n))
+    pts = np.zeros((ne, 2, M + 1, 3))
+    rots = np.zeros((ne, 2, M + 1, 3, 3))
+    hall = np.zeros(nrow)
+    hsel = np.zeros(r)
+    zero = np.zeros((M, 6))
+    tmp3 = np.zeros(3)
+    tmp33 = np.zeros((3, 3))
+    E = np.zeros((3, 3))
+    for t in range(T):
+        for k in range(n):
+            s[k, 0] = S[t, k]
+        for e in range(ne):
+            for side in range(2):
+                pts[e, side, 0] = P0[t, e, side]
+                rots[e, side, 0] = R0[t, e, side]
+        for dd in range(D):
+            c[:] = 0.0
+            c[1] = c1[t, dd]
+            for m in range(1, M + 1):
+                # twists' coefficient m−1 (with c_m's dependent part still zero)
+                for k in range(n):
+                    p = parent[k]
+                    Vp = zero if p < 0 else V[p]
+                    if m >= 2:
+                        s[k, m - 1] = 0.0
+                        for i in range(m - 1):
+                            _bracket_acc(Vp[i], s[k, m - 2 - i], 1.0 / (m - 1), s[k, m - 1])
+                    for a in range(6):
+                        V[k, m - 1, a] = Vp[m - 1, a]
+                    for i in range(m):
+                        f = (m - i) * c[m - i, k]
+                        if f != 0.0:
+                            for a in range(6):
+                                V[k, m - 1, a] += s[k, i, a] * f
+                # anchors and rotations, coefficient m
+                for e in range(ne):
+                    for side in range(2):
+                        fr = eq_frames[e, side]
+                        if fr < 0:
+                            pts[e, side, m] = 0.0
+                            rots[e, side, m] = 0.0
+                        else:
+                            _point_step(V[fr], pts[e, side], m, pts[e, side, m])
+                            _rot_step(V[fr], rots[e, side], m, rots[e, side, m])
+                if m == 1:
+                    continue
+                # residual coefficient m: Σ_i R₁,iᵀ (a₂ − a₁)_{m−i}; weld: vee of R₁ᵀR₂R_relᵀ
+                row = 0
+                for e in range(ne):
+                    for a in range(3):
+                        acc = 0.0
+                        for i in range(m + 1):
+                            for b in range(3):
+                                acc += rots[e, 0, i, b, a] * (
+                                    pts[e, 1, m - i, b] - pts[e, 0, m - i, b]
+                                )
+                        hall[row + a] = acc
+                    row += 3
+                    if eq_kind[e] == 1:
+                        tmp33[:] = 0.0
+                        for i in range(m + 1):
+                            for a in range(3):
+                                for b in range(3):
+                                    acc = 0.0
+                                    for l in range(3):
+                                        acc += rots[e, 0, i, l, a] * rots[e, 1, m - i, l, b]
+                                    tmp33[a, b] += acc
+                        for a in range(3):  # E = (R₁ᵀR₂)_m R_relᵀ
+                            for b in range(3):
+                                acc = 0.0
+                                for l in range(3):
+                                    acc += tmp33[a, l] * relrot[e, b, l]
+                                E[a, b] = acc
+                        hall[row] = 0.5 * (E[2, 1] - E[1, 2])
+                        hall[row + 1] = 0.5 * (E[0, 2] - E[2, 0])
+                        hall[row + 2] = 0.5 * (E[1, 0] - E[0, 1])
+                        row += 3
+                for i in range(r):
+                    hsel[i] = hall[row_sel[i]]
+                for i in range(r):
+                    acc = 0.0
+                    for j in range(r):
+                        acc += Jw_inv[t, i, j] * hsel[j]
+                    c[m, dep[i]] = -acc
+                # correct the order-m coefficients by the increment of c_m
+                for k in range(n):
+                    p = parent[k]
+                    f = m * c[m, k]
+                    for a in range(6):
+                        Pinc[k, a] = (0.0 if p < 0 else Pinc[p, a]) + s[k, 0, a] * f
+                        V[k, m - 1, a] += Pinc[k, a]
+                for e in range(ne):
+                    for side in range(2):
+                        fr = eq_frames[e, side]
+                        if fr < 0:
+                            continue
+                        w = Pinc[fr]
+                        x = pts[e, side, 0]
+                        tmp3[0] = w[1] * x[2] - w[2] * x[1] + w[3]
+                        tmp3[1] = w[2] * x[0] - w[0] * x[2] + w[4]
+                        tmp3[2] = w[0] * x[1] - w[1] * x[0] + w[5]
+                        for a in range(3):
+                            pts[e, side, m, a] += tmp3[a] / m
+                        X = rots[e, side, 0]
+                        for b in range(3):
+                            rots[e, side, m, 0, b] += (w[1] * X[2, b] - w[2] * X[1, b]) / m
+                            rots[e, side, m, 1, b] += (w[2] * X[0, b] - w[0] * X[2, b]) / m
+                            rots[e, side, m, 2, b] += (w[0] * X[1, b] - w[1] * X[0, b]) / m
+            for m in range(2, M + 1):
+                out[m, t, dd] = c[m]
+
+
+def implicit_taylor_fast(loop: LoopClosure, q, G, Jw_inv, dirs, order: int) -> np.ndarray:
+    """As :func:`dynamics.loop_taylor.implicit_taylor`, compiled; (order + 1, T, D, n)."""
+    model = loop.model
+    T, D, _ = dirs.shape
+    Tw, S = kinematics(model, q)
+    bodies = loop._bodies(Tw)
+    ne = len(loop.eqs)
+    P0 = np.empty((T, ne, 2, 3))
+    R0 = np.empty((T, ne, 2, 3, 3))
+    kinds = np.empty(ne, dtype=np.int64)
+    frames = np.empty((ne, 2), dtype=np.int64)
+    relrot = np.empty((ne, 3, 3))
+    for i, e in enumerate(loop.eqs):
+        T1, T2 = bodies[e.body1], bodies[e.body2]
+        R1, a1, a2 = loop._anchors(e, T1, T2)
+        P0[:, i, 0], P0[:, i, 1] = a1, a2
+        R0[:, i, 0], R0[:, i, 1] = R1, T2[:, :3, :3]
+        kinds[i] = 0 if e.type == "connect" else 1
+        frames[i] = model.bodies[e.body1].frame, model.bodies[e.body2].frame
+        relrot[i] = e.relpose[:3, :3]
+    out = np.zeros((order + 1, T, D, model.n))
+    out[0] = q[:, None]
+    out[1] = np.einsum("tnd,tkd->tkn", G, dirs)
+    _taylor(
+        np.ascontiguousarray(model.parent, dtype=np.int64), np.ascontiguousarray(S),
+        np.ascontiguousarray(out[1]), np.ascontiguousarray(Jw_inv),
+        np.ascontiguousarray(loop.dependent, dtype=np.int64), kinds, frames, P0, R0,
+        relrot, np.ascontiguousarray(loop.rows, dtype=np.int64), order, out,
+    )  # fmt: skip
+    return out
+
+
+# --- compiled residual, Jacobian and Newton solve (fast path of LoopClosure.solve) ----
+
+
+@nb.njit(inline="always", **_opts)
+def _mul44(A, B, out):
+    """out = A B for rigid transforms (last row 0 0 0 1)."""
+    for i in range(3):
+        for j in range(4):
+            acc = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+            out[i, j] = acc + (A[i, 3] if j == 3 else 0.0)
+    out[3, 0] = out[3, 1] = out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@nb.njit(**_opts)
+def _pose_chain(parent, screw, home, q, Tw, S, E, f):
+    """Frame poses Tw (n, 4, 4) and space screws S (n, 6) at q (eqs. 12–14, 80).
+
+    E, f: (4, 4) scratch.
+    """
+    n = q.shape[0]
+    for k in range(n):
+        w0, w1, w2 = screw[k, 0], screw[k, 1], screw[k, 2]
+        v0, v1, v2 = screw[k, 3], screw[k, 4], screw[k, 5]
+        th = q[k]
+        for a in range(4):
+            for b in range(4):
+                E[a, b] = 1.0 if a == b else 0.0
+        if w0 * w0 + w1 * w1 + w2 * w2 > 0.0:
+            s, c = np.sin(th), np.cos(th)
+            # W = [w], W² = w wᵀ − I for a unit w
+            W = ((0.0, -w2, w1), (w2, 0.0, -w0), (-w1, w0, 0.0))
+            ww = (w0, w1, w2)
+            vv = (v0, v1, v2)
+            for a in range(3):
+                pa = 0.0
+                for b in range(3):
+                    W2 = ww[a] * ww[b] - (1.0 if a == b else 0.0)
+                    E[a, b] = (1.0 if a == b else 0.0) + s * W[a][b] + (1 - c) * W2
+                    P = (th if a == b else 0.0) + (1 - c) * W[a][b] + (th - s) * W2
+                    pa += P * vv[b]
+                E[a, 3] = pa
+        else:
+            E[0, 3], E[1, 3], E[2, 3] = v0 * th, v1 * th, v2 * th
+        p = parent[k]
+        if p < 0:
+            _mul44(home[k], E, Tw[k])
+        else:
+            _mul44(home[k], E, f)
+            _mul44(Tw[p], f, Tw[k])
+        R = Tw[k]
+        ws0 = R[0, 0] * w0 + R[0, 1] * w1 + R[0, 2] * w2
+        ws1 = R[1, 0] * w0 + R[1, 1] * w1 + R[1, 2] * w2
+        ws2 = R[2, 0] * w0 + R[2, 1] * w1 + R[2, 2] * w2
+        vs0 = R[0, 0] * v0 + R[0, 1] * v1 + R[0, 2] * v2
+        vs1 = R[1, 0] * v0 + R[1, 1] * v1 + R[1, 2] * v2
+        vs2 = R[2, 0] * v0 + R[2, 1] * v1 + R[2, 2] * v2
+        px, py, pz = R[0, 3], R[1, 3], R[2, 3]
+        S[k, 0], S[k, 1], S[k, 2] = ws0, ws1, ws2
+        S[k, 3] = vs0 + py * ws2 - pz * ws1
+        S[k, 4] = vs1 + pz * ws0 - px * ws2
+        S[k, 5] = vs2 + px * ws1 - py * ws0
+
+
+@nb.njit(**_opts)
+def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, masks, hall, Jall,
+                       Tb):  # fmt: skip
+    """All loop rows h (nrow,) and ∂h/∂q (nrow, n), as LoopClosure._residual_all and
+    _jacobian_all (same formulas); Tb (2, 4, 4) scratch."""
+    n = S.shape[0]
+    a1 = np.empty(3)
+    a2 = np.empty(3)
+    dl = np.empty(3)
+    dp = np.empty(3)
+    Em = np.empty((3, 3))
+    M12 = np.empty((3, 3))
+    row = 0
+    for e in range(eq_kind.shape[0]):
+        for side in range(2):
+            fr = eq_frames[e, side]
+            if fr < 0:
+                Tb[side] = offsets[e, side]
+            else:
+                _mul44(Tw[fr], offsets[e, side], Tb[side])
+        for a in range(3):
+            a1[a] = Tb[0, a, 3]
+            a2[a] = Tb[1, a, 3]
+            for b in range(3):
+                a1[a] += Tb[0, a, b] * locals_[e, 0, b]
+                a2[a] += Tb[1, a, b] * locals_[e, 1, b]
+        for a in range(3):
+            dl[a] = a2[a] - a1[a]
+        for a in range(3):  # R₁ᵀ Δ
+            hall[row + a] = Tb[0, 0, a] * dl[0] + Tb[0, 1, a] * dl[1] + Tb[0, 2, a] * dl[2]
+        for k in range(n):
+            m1, m2 = masks[e, 0, k], masks[e, 1, k]
+            w0, w1, w2 = S[k, 0], S[k, 1], S[k, 2]
+            v0, v1, v2 = S[k, 3], S[k, 4], S[k, 5]
+            # m2 (ω × a₂ + v) − m1 (ω × a₁ + v) − m1 ω × Δ
+            x0 = m2 * a2[0] - m1 * a1[0] - m1 * dl[0]
+            x1 = m2 * a2[1] - m1 * a1[1] - m1 * dl[1]
+            x2 = m2 * a2[2] - m1 * a1[2] - m1 * dl[2]
+            dm = m2 - m1
+            dp[0] = w1 * x2 - w2 * x1 + dm * v0
+            dp[1] = w2 * x0 - w0 * x2 + dm * v1
+            dp[2] = w0 * x1 - w1 * x0 + dm * v2
+            for a in range(3):
+                Jall[row + a, k] = Tb[0, 0, a] * dp[0] + Tb[0, 1, a] * dp[1] + Tb[0, 2, a] * dp[2]
+        row += 3
+        if eq_kind[e] == 1:
+            for a in range(3):  # R₁ᵀR₂
+                for b in range(3):
+                    M12[a, b] = Tb[0, 0, a] * Tb[1, 0, b] + Tb[0, 1, a] * Tb[1, 1, b] + (
+                        Tb[0, 2, a] * Tb[1, 2, b]
+                    )
+            for a in range(3):  # E = R₁ᵀR₂R_relᵀ
+                for b in range(3):
+                    Em[a, b] = M12[a, 0] * relrot[e, b, 0] + M12[a, 1] * relrot[e, b, 1] + (
+                        M12[a, 2] * relrot[e, b, 2]
+                    )
+            hall[row] = 0.5 * (Em[2, 1] - Em[1, 2])
+            hall[row + 1] = 0.5 * (Em[0, 2] - Em[2, 0])
+            hall[row + 2] = 0.5 * (Em[1, 0] - Em[0, 1])
+            for k in range(n):
+                dm = masks[e, 1, k] - masks[e, 0, k]
+                if dm == 0.0:
+                    Jall[row, k] = Jall[row + 1, k] = Jall[row + 2, k] = 0.0
+                    continue
+                u = np.empty(3)
+                for a in range(3):
+                    u[a] = dm * (Tb[0, 0, a] * S[k, 0] + Tb[0, 1, a] * S[k, 1] + Tb[0, 2, a] * S[k, 2])
+                # vee-skew part of [u] E
+                for a in range(3):
+                    b, c = (a + 1) % 3, (a + 2) % 3
+                    # ([u]E)[c, b] − ([u]E)[b, c]
+                    ucb = u[(c + 1) % 3] * Em[(c + 2) % 3, b] - u[(c + 2) % 3] * Em[(c + 1) % 3, b]
+                    ubc = u[(b + 1) % 3] * Em[(b + 2) % 3, c] - u[(b + 2) % 3] * Em[(b + 1) % 3, c]
+                    Jall[row + a, k] = 0.5 * (ucb - ubc)
+            row += 3
+
+
+@nb.njit(**_opts)
+def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot, masks,
+                    nrow, rows, indep, dep, y, w0, sequential, tol, max_iter, q_out, err_out):  # fmt: skip
+    """Newton on h(y_t, w) = 0 per sample; one more step after ‖h‖ < tol.
+
+    ``sequential``: sample t starts from sample t−1's solution (the first from w0[0]);
+    otherwise from w0[t].  err_out[t] = ‖h‖ on success, −1 − ‖h‖ (< 0) where Newton did
+    not converge or J_w is singular; later samples of a sequential solve are then skipped.
+    Returns the first failing sample, or −1.
+    """
+    T = y.shape[0]
+    n = parent.shape[0]
+    r = rows.shape[0]
+    Tw = np.empty((n, 4, 4))
+    S = np.empty((n, 6))
+    E = np.empty((4, 4))
+    f = np.empty((4, 4))
+    Tb = np.empty((2, 4, 4))
+    h = np.empty(r)
+    Jw = np.empty((r, r))
+    hall = np.empty(nrow)
+    Jall = np.empty((nrow, n))
+    q = np.empty(n)
+    w = w0[0].copy()
+    for t in range(T):
+        if not sequential:
+            w = w0[t].copy()
+        for i in range(indep.shape[0]):
+            q[indep[i]] = y[t, i]
+        extra = 1
+        ok = False
+        nrm = np.inf
+        for _ in range(max_iter):
+            for i in range(r):
+                q[dep[i]] = w[i]
+            _pose_chain(parent, screw, home, q, Tw, S, E, f)
+            _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, masks,
+                               hall, Jall, Tb)  # fmt: skip
+            for i in range(r):
+                h[i] = hall[rows[i]]
+                for j in range(r):
+                    Jw[i, j] = Jall[rows[i], dep[j]]
+            nrm = np.sqrt(np.sum(h * h))
+            if not np.isfinite(nrm):
+                break
+            if nrm < tol:
+                if extra == 0:
+                    ok = True
+                    break
+                extra -= 1
+            # singular J_w: LU without pivot failure check is not available; test the
+            # determinant's scale instead (the caller names the sample)
+            if abs(np.linalg.det(Jw)) < 1e-300:
+                break
+            w = w - np.linalg.solve(Jw, h)
+        for i in range(r):
+            q[dep[i]] = w[i]
+        q_out[t] = q
+        if not ok:
+            err_out[t] = -1.0 - (nrm if np.isfinite(nrm) else 1e300)
+            return t
+        err_out[t] = nrm
+    return -1
+
+
+class CompiledLoops:
+    """The loop data of a :class:`LoopClosure` in the compiled kernels' layout."""
+
+    def __init__(self, loop: LoopClosure):
+        model = loop.model
+        ne = len(loop.eqs)
+        self.kinds = np.array([0 if e.type == "connect" else 1 for e in loop.eqs], np.int64)
+        self.frames = np.array(
+            [[model.bodies[e.body1].frame, model.bodies[e.body2].frame] for e in loop.eqs],
+            np.int64,
+        ).reshape(ne, 2)
+        self.offsets = np.array(
+            [[model.bodies[e.body1].offset, model.bodies[e.body2].offset] for e in loop.eqs]
+        ).reshape(ne, 2, 4, 4)
+        self.locals_ = np.array(
+            [
+                [e.anchor1 if e.type == "connect" else e.relpose[:3, 3], e.anchor2]
+                for e in loop.eqs
+            ],
+            dtype=float,
+        ).reshape(ne, 2, 3)
+        self.relrot = np.array([e.relpose[:3, :3] for e in loop.eqs]).reshape(ne, 3, 3)
+        self.masks = np.array([[c1, c2] for c1, c2 in loop._moves]).reshape(ne, 2, model.n)
+        self.nrow = int(sum(3 if k == 0 else 6 for k in self.kinds))
+        self.model_arrays = (
+            np.ascontiguousarray(model.parent, dtype=np.int64),
+            np.ascontiguousarray(model.screw, dtype=float),
+            np.ascontiguousarray(model.home, dtype=float),
+        )
+        self.rows = np.ascontiguousarray(loop.rows, dtype=np.int64)
+        self.indep = np.ascontiguousarray(loop.independent, dtype=np.int64)
+        self.dep = np.ascontiguousarray(loop.dependent, dtype=np.int64)
+
+    def newton(self, y, w0, sequential: bool, tol: float, max_iter: int):
+        """(q (T, n), err (T,), first failing sample or −1); see :func:`_newton_samples`."""
+        y = np.ascontiguousarray(y, dtype=float)
+        T = y.shape[0]
+        q = np.zeros((T, self.model_arrays[0].shape[0]))
+        err = np.zeros(T)
+        w0 = np.ascontiguousarray(np.atleast_2d(w0), dtype=float)
+        bad = _newton_samples(
+            *self.model_arrays, self.kinds, self.frames, self.offsets, self.locals_,
+            self.relrot, self.masks, self.nrow, self.rows, self.indep, self.dep, y, w0,
+            sequential, tol, max_iter, q, err,
+        )  # fmt: skip
+        return q, err, int(bad)
