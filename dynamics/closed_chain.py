@@ -33,7 +33,6 @@ from dynamics import fast
 from dynamics.actuation import Split
 from dynamics.loop_taylor import LoopDerivatives
 from dynamics.loops import LoopClosure
-from models.errors import LoopClosureError
 from models.model import Model
 
 
@@ -59,7 +58,7 @@ class ClosedChainTorques:
         self.threads = threads
         self.n_in, self.n_out = loop.independent.size, self.actuated.size
         self.derivs = LoopDerivatives(loop)
-        self._first = None  # dependent joints at the first sample of the last solve
+        self.start = loop.q_ref[loop.dependent].copy()  # first sample's Newton start
         self._states = None
 
     # -- loops ------------------------------------------------------------------------
@@ -69,14 +68,15 @@ class ClosedChainTorques:
         and the loop Jacobian J (Ns, r, n) there.
 
         The assembly mode is the one reached by continuation in time (each sample
-        warm-started from the previous one), the first sample from the first sample of
-        the previous call, or from the reference pose.  Raises LoopClosureError where
-        Newton fails or J_w becomes singular.
+        warm-started from the previous one), the first sample from :attr:`start` (the
+        dependent joints at the start pose, set by ``models.problem.build``; default the
+        reference pose's).  Always the same start, so u is a function of y alone (the
+        runs are reproducible).  Raises LoopClosureError where Newton fails or J_w
+        becomes singular.
         """
-        q = self.loop.solve(y, start=self._first)
+        q = self.loop.solve(y, start=self.start)
         J = self.loop.jacobian(q)
         self.loop.check_conditioning(q, J[:, :, self.loop.dependent])
-        self._first = q[0, self.loop.dependent].copy()
         return q, J
 
     def states(self, y, yd, ydd):

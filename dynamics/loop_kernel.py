@@ -307,6 +307,7 @@ def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, mask
     dp = np.empty(3)
     Em = np.empty((3, 3))
     M12 = np.empty((3, 3))
+    u = np.empty(3)
     row = 0
     for e in range(eq_kind.shape[0]):
         for side in range(2):
@@ -359,9 +360,10 @@ def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, mask
                 if dm == 0.0:
                     Jall[row, k] = Jall[row + 1, k] = Jall[row + 2, k] = 0.0
                     continue
-                u = np.empty(3)
-                for a in range(3):
-                    u[a] = dm * (Tb[0, 0, a] * S[k, 0] + Tb[0, 1, a] * S[k, 1] + Tb[0, 2, a] * S[k, 2])
+                for a in range(3):  # u = R₁ᵀω_k (c₂ − c₁)
+                    u[a] = dm * (
+                        Tb[0, 0, a] * S[k, 0] + Tb[0, 1, a] * S[k, 1] + Tb[0, 2, a] * S[k, 2]
+                    )
                 # vee-skew part of [u] E
                 for a in range(3):
                     b, c = (a + 1) % 3, (a + 2) % 3
@@ -373,8 +375,9 @@ def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, mask
 
 
 @nb.njit(**_opts)
-def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot, masks,
-                    nrow, rows, indep, dep, y, w0, sequential, tol, max_iter, q_out, err_out):  # fmt: skip
+def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot,
+                    masks, nrow, rows, indep, dep, y, w0, sequential, tol, max_iter, q_out,
+                    err_out):  # fmt: skip
     """Newton on h(y_t, w) = 0 per sample; one more step after ‖h‖ < tol.
 
     ``sequential``: sample t starts from sample t−1's solution (the first from w0[0]);

@@ -460,8 +460,9 @@ def build(problem: Problem, threads: int | None = None):
     else:
         from dynamics.closed_chain import ClosedChainTorques
 
-        _check_closes(loop, q0, qf, where)
+        start = _check_closes(loop, q0, qf, where)
         stage = ClosedChainTorques(model, loop, actuated, w, tau_ext, threads=threads)
+        stage.start = start
     try:
         obj = TrajectoryObjective(
             stage, spline, quad, q0, qf, cost,
@@ -523,19 +524,26 @@ def _closed_chain(problem: Problem, model: Model, where: str):
     return loop
 
 
-def _check_closes(loop, q0, qf, where: str) -> None:
-    """The loops close at the start and end poses, reached by continuation from q_ref."""
+def _check_closes(loop, q0, qf, where: str) -> np.ndarray:
+    """The loops close at the start and end poses, reached by continuation from q_ref.
+
+    Returns:
+        (n − d,) the dependent joints at the start pose.
+    """
     from models.errors import LoopClosureError
 
     y_ref = loop.q_ref[loop.independent]
     path = [("start", y_ref, q0), ("end", q0, qf)]
+    start = None
     for label, a, b in path:
         y = a + np.linspace(0.0, 1.0, 41)[:, None] * (b - a)
         try:
-            loop.solve(y)
+            q = loop.solve(y, start=start)
+            start = q[-1, loop.dependent] if start is None else start
         except LoopClosureError as e:
             raise ProblemError(
                 f"{where}: key '{label}': the loops cannot be closed at the {label} pose, "
                 f"reached from the {'reference pose' if label == 'start' else 'start'} "
                 f"along a straight line: {e}"
             ) from None
+    return start

@@ -14,67 +14,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from loopmodels import fourbar_xml, grashof
 
 import models
 from dynamics.loops import LoopClosure
 from models.errors import LoopClosureError, ProblemError
 from randmodels import assert_rel
-
-
-def _quat_y(angle):
-    # rotation about +y by ``angle``: x is carried towards −z
-    return f"{math.cos(angle / 2)!r} 0 {math.sin(angle / 2)!r} 0"
-
-
-def fourbar_xml(g, a, b, c, theta, yaw=False, kind="connect"):
-    """Ground g, crank a at the origin, coupler b, rocker c pivoting at (g, 0, 0); the
-    crank starts at angle theta in the x–z plane, the elbow-up assembly."""
-    A = np.array([a * math.cos(theta), 0, a * math.sin(theta)])
-    P = np.array([g, 0, 0.0])
-    d = np.linalg.norm(P - A)
-    # intersection of |X − A| = b and |X − P| = c, the one with larger z
-    ex = (P - A) / d
-    ez = np.array([-ex[2], 0, ex[0]])
-    x = (d * d + b * b - c * c) / (2 * d)
-    z = math.sqrt(max(b * b - x * x, 0.0))
-    X = A + x * ex + z * ez
-    phi_coupler = math.atan2(X[2] - A[2], X[0] - A[0])
-    phi_rocker = math.atan2(X[2] - P[2], X[0] - P[0])
-    # MJCF hinge about −y: positive angle turns +x towards +z
-    crank_q = _quat_y(-theta)
-    coupler_q = _quat_y(-(phi_coupler - theta))
-    rocker_q = _quat_y(-phi_rocker)
-    base_open = (
-        '<body name="base"><joint name="yaw" axis="0 0 1"/>'
-        '<inertial pos="0.1 0 0" mass="2" diaginertia="0.1 0.1 0.1"/>'
-        if yaw
-        else ""
-    )  # noqa: E501
-    base_close = "</body>" if yaw else ""
-    return f"""<mujoco><option gravity="0 0 -9.81"><flag contact="disable"/></option><worldbody>
-    {base_open}
-    <body name="crank" quat="{crank_q}"><joint name="crank" axis="0 -1 0"/>
-      <inertial pos="{a / 2!r} 0 0" mass="1" diaginertia="0.001 0.01 0.01"/>
-      <body name="coupler" pos="{a!r} 0 0" quat="{coupler_q}"><joint name="elbow" axis="0 -1 0"/>
-        <inertial pos="{b / 2!r} 0 0" mass="1" diaginertia="0.001 0.05 0.05"/></body></body>
-    <body name="rocker" pos="{g!r} 0 0" quat="{rocker_q}"><joint name="rocker" axis="0 -1 0"/>
-      <inertial pos="{c / 2!r} 0 0" mass="1" diaginertia="0.001 0.03 0.03"/></body>
-    {base_close}
-    </worldbody><equality><{kind} body1="coupler" body2="rocker" anchor="{b!r} 0 0"/></equality>
-    <actuator><motor joint="crank"/></actuator></mujoco>"""
-
-
-@st.composite
-def grashof(draw):
-    """Crank-rocker lengths: crank a shortest, a + longest < sum of the other two."""
-    a = draw(st.floats(0.1, 0.3))
-    g, b, c = (draw(st.floats(0.6, 1.2)) for _ in range(3))
-    lengths = sorted([a, g, b, c])
-    if lengths[0] + lengths[3] >= lengths[1] + lengths[2] - 0.05:
-        c = g + b - a - 0.1  # repair to a Grashof chain
-        if not 0.4 < c < 2.0:
-            c, b = 0.9, 1.0
-    return g, a, b, c, draw(st.floats(0.3, 1.2))
 
 
 def _fd_jacobian(lc, q, h=1e-6):
