@@ -7,10 +7,13 @@ best converged solution of each problem in MuJoCo, and writes a report folder
 (:mod:`harness.reports`, default ``reports/paper``) whose ``summary.md`` ends with a
 side-by-side comparison with the paper's iterations and times.
 
-A problem this version cannot solve yet (the closed chains raise
-:class:`models.errors.ProblemError` at ``build``) is listed as "not yet supported" with that
-message, never with numbers. A run that exhausts its budget shows ``budget_exhausted`` with
-its best J and the time it was reached.
+Every run may take up to :data:`MAX_ITER` iterations (the rower's BFGS needs about 350); the
+wall-clock budget is the real cap. The finite-difference methods are the foil, not the
+subject: they get at most :data:`FD_BUDGET` seconds each, so the whole job stays near two
+minutes. A run that exhausts its budget shows ``budget_exhausted`` with its best J and the
+time it was reached. A problem that cannot be built is listed with the error, never with
+numbers; the MuJoCo replay of the closed chains is not built yet, and their validation note
+says so.
 
 ``--quick`` (for tests) runs only the paper's three methods (steepest descent, modified
 Newton, BFGS) with a 5 s budget each.
@@ -39,6 +42,9 @@ DEFAULT_BUDGET = 30.0  # s per run
 QUICK_BUDGET = 5.0
 QUICK_SOLVERS = ("steepest_descent", "newton", "bfgs")
 TOL = 1e-2  # the paper's ‖g_k‖ < 10⁻²
+MAX_ITER = 1000  # per run; the budget decides first for the slow methods
+FD_BUDGET = 10.0  # s, cap per finite-difference run (fd_newton, fd_bfgs)
+FD_METHODS = ("fd_newton", "fd_bfgs")
 
 # The paper's numbers, section VI and Table I: problem -> solver -> (iterations, time s, outcome).
 # "—" where the paper gives no figure. Its times are on a 392 MHz Pentium II.
@@ -67,15 +73,6 @@ PAPER_LABELS = {
 }
 
 
-def _has_loops(problem) -> bool:
-    import models
-
-    try:
-        return bool(models.load_mjcf(problem.mjcf).equalities)
-    except LieNewtonError:
-        return False
-
-
 def _solve_problem(writer, name: str, names: list[str], budget: float, debug: bool) -> bool:
     """Run every solver on one problem and add it to the report; False on a real failure."""
     from harness import validate as validation
@@ -90,10 +87,6 @@ def _solve_problem(writer, name: str, names: list[str], budget: float, debug: bo
     try:
         obj = problems.build(problem)
     except ProblemError as e:
-        # A closed chain this version does not solve yet is expected; anything else is not.
-        if _has_loops(problem):
-            writer.add_unsupported(name, str(e), names)
-            return True
         if debug:
             raise
         writer.add_unsupported(name, str(e), names, status="error")
@@ -101,7 +94,9 @@ def _solve_problem(writer, name: str, names: list[str], budget: float, debug: bo
     runs, failures = [], []
     for solver in names:
         try:
-            runs.append((solver, solvers.minimize(obj, method=solver, tol=TOL, max_time=budget)))
+            cap = min(budget, FD_BUDGET) if solver in FD_METHODS else budget
+            runs.append((solver, solvers.minimize(obj, method=solver, tol=TOL,
+                                                  max_iter=MAX_ITER, max_time=cap)))  # fmt: skip
         except Exception as e:  # one broken run must not lose the others
             if debug:
                 raise
@@ -200,7 +195,8 @@ def _paper(args: argparse.Namespace) -> int:
     writer.add_section(
         "## Settings\n\n"
         f"- solvers: {', '.join(names)}{' (--quick)' if args.quick else ''}\n"
-        f"- budget per run: {budget:g} s; tol ‖g‖ < {TOL:g}\n"
+        f"- budget per run: {budget:g} s ({FD_BUDGET:g} s at most for "
+        f"{', '.join(FD_METHODS)}); at most {MAX_ITER} iterations; tol ‖g‖ < {TOL:g}\n"
         f"- solving and validation took {solve_time:.1f} s\n"
     )
     summary = writer.write()

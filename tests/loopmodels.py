@@ -121,11 +121,20 @@ def closed_problem(tmp_path, xml, independent, start, end, *, t_f=1.0, control_p
     return build(parse_problem(data, str(path), base=tmp_path))
 
 
+def _mjmodel(model):
+    """The MuJoCo model a project model was loaded from, with the dense Jacobian."""
+    if model.xml is not None:
+        m = mujoco.MjModel.from_xml_string(model.xml)
+    else:
+        m = mujoco.MjModel.from_xml_path(model.source)
+    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    return m
+
+
 def mujoco_terms(model, q, qd, qdd):
     """Per sample: MuJoCo's dense equality Jacobian J, actuator moments B (gear included),
     M q̈ + qfrc_bias from ``mj_rne``, and qfrc_passive."""
-    m = mujoco.MjModel.from_xml_string(model.xml)
-    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    m = _mjmodel(model)
     d = mujoco.MjData(m)
     out = []
     for t in range(q.shape[0]):
@@ -154,8 +163,7 @@ def efc_jacobian(m, data, qpos):
 def check_kinematics(model, dof, q, qd, qdd):
     """‖J q̇‖, ‖J q̈ + J̇q̇‖ ≤ 1e-8 with J̇q̇ from central differences of efc_J along q̇, and
     nv − rank(J) = dof, at every sample."""
-    m = mujoco.MjModel.from_xml_string(model.xml)
-    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    m = _mjmodel(model)
     data = mujoco.MjData(m)
     for t in range(q.shape[0]):
         J, _ = efc_jacobian(m, data, q[t])

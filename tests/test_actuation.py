@@ -1,4 +1,4 @@
-"""Actuated torques of the bundled closed chains against MuJoCo (values; derivatives pending).
+"""Actuated torques of the bundled closed chains against MuJoCo, on a hand-set motion.
 
 At samples of a motion that closes the loops, the project's u must satisfy MuJoCo's
 equations of motion with some constraint force:
@@ -10,9 +10,9 @@ and for the redundant rower Ŵu lies in the range of A = B·null(J) (weighted mi
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
+from loopmodels import check_forces
 
 import models
 from dynamics import fast
@@ -51,43 +51,8 @@ def _setup(name, T=12, seed=0):
     return model, q, qd, qdd, ext, u, gear, w
 
 
-def _mujoco_terms(model, q, qd, qdd):
-    m = mujoco.MjModel.from_xml_path(model.source)
-    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
-    d = mujoco.MjData(m)
-    out = []
-    for t in range(q.shape[0]):
-        d.qpos[:], d.qvel[:], d.qacc[:] = q[t], qd[t], qdd[t]
-        mujoco.mj_forward(m, d)
-        rows = d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY
-        J = d.efc_J.reshape(d.nefc, m.nv)[rows].copy()
-        B = np.zeros((m.nu, m.nv))
-        mujoco.mju_sparse2dense(B, d.actuator_moment, d.moment_rownnz, d.moment_rowadr,
-                                d.moment_colind)  # fmt: skip
-        rne = np.zeros(m.nv)
-        d.qacc[:] = qdd[t]
-        mujoco.mj_rne(m, d, 1, rne)  # M q̈ + qfrc_bias
-        out.append((J, B, rne, d.qfrc_passive.copy()))
-    return out
-
-
 @pytest.mark.parametrize("name", ["closed_chain", "rower"])
 def test_torques_satisfy_mujoco_equations_of_motion(name):
     model, q, qd, qdd, ext, u, gear, w = _setup(name)
-    for t, (J, B, rne, passive) in enumerate(_mujoco_terms(model, q, qd, qdd)):
-        rhs = rne - passive - ext - B.T @ (u[t] / gear)  # must be Jᵀλ for some λ
-        lam, *_ = np.linalg.lstsq(J.T, rhs, rcond=None)
-        resid = np.linalg.norm(J.T @ lam - rhs)
-        assert resid <= 1e-8 * max(np.linalg.norm(rne), 1.0), (t, resid)
-        if name == "closed_chain":  # exactly actuated: u is the unique solution
-            K = np.concatenate([B.T / gear, J.T], axis=1)
-            sol, *_ = np.linalg.lstsq(K, rne - passive - ext, rcond=None)
-            np.testing.assert_allclose(
-                u[t], sol[: u.shape[1]], rtol=0, atol=1e-8 * (1 + np.abs(sol).max())
-            )
-        else:  # redundant: Ŵu ∈ range(B · null(J)), the weighted minimum-norm torques
-            N = np.linalg.svd(J)[2][np.linalg.matrix_rank(J, tol=1e-9) :].T
-            A = (B / gear[:, None]) @ N
-            Wu = w * u[t]
-            P = A @ np.linalg.pinv(A)
-            assert np.linalg.norm(Wu - P @ Wu) <= 1e-9 * np.linalg.norm(Wu)
+    actuated = [a.joint for a in model.actuators]
+    check_forces(model, q, qd, qdd, ext, u, actuated, w, exact=(name == "closed_chain"))

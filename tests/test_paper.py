@@ -26,17 +26,17 @@ def paper(tmp_path_factory):
 
 def test_exit_status_and_stdout(paper):
     out, code, stdout = paper
-    assert code == 0  # completed, with the closed chains listed as unsupported
+    assert code == 0
     assert f"summary: {out / 'summary.md'}" in stdout
     assert "Algorithm" in stdout and "Iterations" in stdout and "Status" in stdout
-    newton = next(line for line in stdout.splitlines() if line.startswith("newton "))
-    assert newton.split()[-1] == "converged"
-    assert math.isclose(float(newton.split()[3]), NEWTON_J, rel_tol=1e-6)
-    assert "closed_chain: not yet supported:" in stdout
-    assert "rower: not yet supported:" in stdout
+    newtons = [line for line in stdout.splitlines() if line.startswith("newton ")]
+    assert len(newtons) == 3 and all(line.split()[-1] == "converged" for line in newtons)
+    assert math.isclose(float(newtons[0].split()[3]), NEWTON_J, rel_tol=1e-6)
+    assert "closed_chain: 3 joints" in stdout and "rower: 5 joints" in stdout
+    assert "not yet supported" not in stdout
 
 
-def test_results_two_link_converged_and_closed_chains_unsupported(paper):
+def test_results_every_problem_solved_by_newton(paper):
     out, _, _ = paper
     df = pd.read_csv(out / "results.csv")
     assert list(df.problem.unique()) == list(paper_cmd.PAPER_PROBLEMS)
@@ -52,11 +52,17 @@ def test_results_two_link_converged_and_closed_chains_unsupported(paper):
     assert sd.status in ("max_iter", "budget_exhausted") and not sd.converged
     assert sd.cost > NEWTON_J * 1.05
     for name in ("closed_chain", "rower"):
-        rows = df[df.problem == name]
-        assert list(rows.solver) == list(paper_cmd.QUICK_SOLVERS)
-        assert set(rows.status) == {"not_supported"} and not rows.converged.any()
-        assert rows.cost.isna().all()
-        assert rows.message.str.contains("closed chains are not solved by this version yet").all()
+        rows = df[df.problem == name].set_index("solver")
+        assert list(rows.index) == list(paper_cmd.QUICK_SOLVERS)
+        assert rows.loc["newton", "status"] == "converged"
+        assert rows.loc["newton", "grad_norm"] < 1e-2
+        # steepest descent never claims a convergence it did not reach
+        assert rows.loc["steepest_descent", "converged"] == (
+            rows.loc["steepest_descent", "grad_norm"] < 1e-2
+        )
+        if rows.loc["bfgs", "converged"]:
+            assert math.isclose(rows.loc["bfgs", "cost"], rows.loc["newton", "cost"],
+                                rel_tol=1e-5)  # fmt: skip
     it = pd.read_csv(out / "iterations.csv")
     assert len(it[(it.problem == "two_link") & (it.solver == "newton")]) == 10
 
@@ -70,8 +76,8 @@ def test_summary_mentions_every_problem_and_the_paper(paper):
     cells = [c.strip() for c in newton_row.strip("|").split("|")]
     assert cells[1] == "9" and cells[5] == "converged"
     assert math.isclose(float(cells[3]), NEWTON_J, rel_tol=1e-6)
-    assert text.count("**Not yet supported:**") == 2
-    assert "closed chains are not solved by this version yet" in text
+    assert "**Not yet supported:**" not in text
+    assert text.count("not validated: not yet supported: replay of closed chains") == 2
     # the validation of the best converged solution (newton)
     assert "### MuJoCo validation (newton)" in text and "observed order: 2.0" in text
     # the side-by-side with the paper: its numbers next to ours
@@ -89,10 +95,12 @@ def test_summary_mentions_every_problem_and_the_paper(paper):
         row = next(line for line in text.splitlines()
                    if line.startswith(f"| closed_chain | {label} |"))  # fmt: skip
         cells = [c.strip() for c in row.strip("|").split("|")]
-        assert cells[2:4] == [its, secs] and cells[7] == "not yet supported"
+        assert cells[2:4] == [its, secs] and cells[7] != "not yet supported"
+        if label == "Modified Newton":
+            assert cells[7] == "converged" and int(cells[5]) > 0
     row = next(line for line in text.splitlines()
                if line.startswith("| rower | BFGS quasi-Newton |"))  # fmt: skip
-    assert "| 38 | 54.43 |" in row and "not yet supported" in row
+    assert "| 38 | 54.43 |" in row and "not yet supported" not in row
 
 
 def test_recording_and_plots_exist(paper):
@@ -107,7 +115,9 @@ def test_recording_and_plots_exist(paper):
     assert {"/two_link/plan/link2", "/two_link/replay/link2"} <= entities
     for kind in ("convergence", "torques", "snapshots"):
         assert (out / f"{kind}_two_link.png").stat().st_size > 5_000
-        assert not (out / f"{kind}_closed_chain.png").exists()
+    for name in ("closed_chain", "rower"):  # no replay yet, hence no snapshots
+        for kind in ("convergence", "torques"):
+            assert (out / f"{kind}_{name}.png").stat().st_size > 5_000
 
 
 def test_existing_report_needs_force_and_budget_exhaustion_shows(paper, capsys):

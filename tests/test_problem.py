@@ -44,13 +44,9 @@ def test_bundled_problems_load_and_build():
     assert "two_link" in names
     for path in bundled_problems():
         problem = load_problem(path)
-        if load_mjcf(problem.mjcf).equalities:
-            # closed chains: the loader reads them, the solver refuses them by name for now
-            with pytest.raises(ProblemError, match="closed chains are not solved"):
-                build(problem)
-            continue
         obj = build(problem)
         assert np.isfinite(obj.fun(obj.x0))
+        assert (obj.loop is not None) == bool(load_mjcf(problem.mjcf).equalities)
 
 
 def test_units_and_defaults(folder):

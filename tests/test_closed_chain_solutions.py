@@ -1,0 +1,174 @@
+"""Optimised closed-chain trajectories: converged, closed, and consistent with MuJoCo.
+
+For the bundled closed_chain (exactly actuated) and rower (redundant by 2), and the test
+five-bar, the analytic Newton optimum is checked at every quadrature node and on a finer
+grid: loop residual ≤ 1e-10; DOF = nv − rank(efc_J); ‖J q̇‖, ‖J q̈ + J̇q̇‖ ≤ 1e-8 against
+MuJoCo's dense efc_J; Bᵀu + τ_ext + Jᵀλ = M q̈ + bias − passive; for the exactly actuated
+chain u is the unique solution, for the redundant ones the weighted minimum-norm one.
+The solvers reach the same J to 1e-5.  Bad closed-chain problems get named errors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from loopmodels import check_forces, check_kinematics, closed_problem, fivebar_xml, fourbar_xml
+
+from models.errors import ProblemError
+from models.problem import build, load_problem
+from solvers import minimize
+
+_SOLVED: dict = {}
+
+
+def _solved(name):
+    """(objective, Newton result) of a bundled problem, solved once per session."""
+    if name not in _SOLVED:
+        obj = build(load_problem(name))
+        _SOLVED[name] = (obj, minimize(obj, method="newton", tol=1e-2))
+    return _SOLVED[name]
+
+
+def _trajectory(obj, x, t):
+    """q, q̇, q̈ of every joint and u at times t."""
+    y, yd, ydd = obj.trajectory(x, t)
+    q, qd, qdd, _, _ = obj.stage.states(y, yd, ydd)
+    return q, qd, qdd, obj.stage.value(y, yd, ydd)
+
+
+def _ext(obj):
+    return np.zeros(obj.model.n) if obj.stage.tau_ext is None else obj.stage.tau_ext
+
+
+@pytest.mark.parametrize("name", ["closed_chain", "rower"])
+def test_newton_optimum_is_closed_and_consistent_with_mujoco(name):
+    obj, res = _solved(name)
+    assert res.success, res.message
+    nodes = obj.quad.t
+    fine = np.linspace(0.0, obj.spline.t_f, 41)
+    for t in (nodes, fine):
+        q, qd, qdd, u = _trajectory(obj, res.x, t)
+        assert np.abs(obj.loop.residual(q)).max() <= 1e-10
+        check_kinematics(obj.model, obj.loop.dof, q, qd, qdd)
+        check_forces(obj.model, q, qd, qdd, _ext(obj), u, obj.stage.actuated,
+                     obj.cost.weights, exact=(name == "closed_chain"))  # fmt: skip
+
+
+def test_fivebar_optimum_is_the_weighted_minimum_norm_split(tmp_path):
+    xml = fivebar_xml(0.6, 0.35, 0.7, 0.4, 0.65, 1.7, 1.2)
+    obj = closed_problem(
+        tmp_path, xml, ["c1", "c2"], {"c1": 0.0, "c2": 0.0}, {"c1": -25.0, "c2": 20.0},
+        cost={"weights": {"k1": 2.0}},
+    )
+    res = minimize(obj, method="newton")
+    assert res.success
+    q, qd, qdd, u = _trajectory(obj, res.x, obj.quad.t)
+    assert np.abs(obj.loop.residual(q)).max() <= 1e-10
+    check_kinematics(obj.model, 2, q, qd, qdd)
+    check_forces(obj.model, q, qd, qdd, _ext(obj), u, obj.stage.actuated, obj.cost.weights,
+                 exact=False)  # fmt: skip
+
+
+@pytest.mark.parametrize("name, method, max_iter", [
+    ("closed_chain", "bfgs", 200), ("rower", "bfgs", 600),
+])  # fmt: skip
+def test_solvers_agree_on_J(name, method, max_iter):
+    """Modified Newton and BFGS reach the same optimum, J to 1e-5 relative."""
+    obj, res = _solved(name)
+    other = minimize(obj, method=method, tol=1e-2, max_iter=max_iter)
+    assert other.success, other.message
+    assert abs(other.fun - res.fun) <= 1e-5 * abs(res.fun)
+
+
+def test_rower_split_uses_all_seven_motors():
+    """Redundancy by 2: the dependent ankle and wrist motors carry torque."""
+    obj, res = _solved("rower")
+    assert obj.loop.dof == 5 and obj.stage.n_out == 7
+    _, _, _, u = _trajectory(obj, res.x, obj.quad.t)
+    names = obj.actuated_names
+    for j in ("ankle", "wrist"):
+        assert np.abs(u[:, names.index(j)]).max() > 0.1
+
+
+# -- bad closed-chain problems ---------------------------------------------------------
+
+
+def _fourbar_problem(tmp_path, **kw):
+    xml = kw.pop("xml", fourbar_xml(1.0, 0.2, 1.0, 0.8, 0.7))
+    args = dict(independent=["crank"], start={"crank": 0.0}, end={"crank": 30.0})
+    args.update(kw)
+    return closed_problem(tmp_path, xml, args.pop("independent"), args.pop("start"),
+                          args.pop("end"), **args)  # fmt: skip
+
+
+def test_loop_that_cannot_close_at_the_end_is_refused(tmp_path):
+    # a non-Grashof four-bar (crank 0.6 of ground 1.0, coupler 0.5, rocker 0.5) cannot
+    # turn its crank by 120 degrees: the loop opens
+    xml = fourbar_xml(1.0, 0.6, 0.5, 0.5, 0.7)
+    with pytest.raises(ProblemError, match=r"key 'end'.*cannot be closed.*sample \d+"):
+        _fourbar_problem(tmp_path, xml=xml, end={"crank": 120.0})
+
+
+def test_loop_that_cannot_close_at_the_start_is_refused(tmp_path):
+    xml = fourbar_xml(1.0, 0.6, 0.5, 0.5, 0.7)
+    with pytest.raises(ProblemError, match=r"key 'start'.*cannot be closed"):
+        _fourbar_problem(tmp_path, xml=xml, start={"crank": 120.0}, end={"crank": 0.0})
+
+
+def test_actuation_set_leaving_J_w_singular_is_refused(tmp_path):
+    """At a toggle pose (crank and coupler in line) the rocker cannot be the independent
+    joint: the dependent crank and elbow both move the coupler tip across the line."""
+    phi, a, b = 1.0, 0.3, 0.9
+    X = (a + b) * np.array([np.cos(phi), np.sin(phi)])
+    c = float(np.hypot(X[0] - 1.0, X[1]))
+    xml = fourbar_xml(1.0, a, b, c, phi).replace('<motor joint="crank"/>',
+                                                 '<motor joint="rocker"/>')  # fmt: skip
+    with pytest.raises(ProblemError, match=r"key 'independent'.*J_w.*singular"):
+        _fourbar_problem(tmp_path, xml=xml, independent=["rocker"], start={"rocker": 0.0},
+                         end={"rocker": 10.0})  # fmt: skip
+
+
+def test_more_independent_joints_than_dof_are_refused(tmp_path):
+    xml = fourbar_xml(1.0, 0.2, 1.0, 0.8, 0.7).replace(
+        '<motor joint="crank"/>', '<motor joint="crank"/><motor joint="rocker"/>'
+    )
+    with pytest.raises(ProblemError, match=r"2 independent joints named.*only 1 DOF"):
+        _fourbar_problem(tmp_path, xml=xml, independent=["crank", "rocker"],
+                         start={"crank": 0.0, "rocker": 0.0},
+                         end={"crank": 30.0, "rocker": 0.0})  # fmt: skip
+
+
+def test_unactuated_independent_joint_is_refused(tmp_path):
+    with pytest.raises(ProblemError, match=r"key 'independent'.*\['rocker'\] are not actuated"):
+        _fourbar_problem(tmp_path, independent=["rocker"], start={"rocker": 0.0},
+                         end={"rocker": 5.0})  # fmt: skip
+
+
+def test_passive_joint_with_a_range_is_refused(tmp_path):
+    xml = fourbar_xml(1.0, 0.2, 1.0, 0.8, 0.7).replace(
+        '<joint name="elbow" axis="0 -1 0"/>', '<joint name="elbow" axis="0 -1 0" range="-3 3"/>'
+    )
+    with pytest.raises(ProblemError, match=r"dependent joints \['elbow'\].*MJCF ranges"):
+        _fourbar_problem(tmp_path, xml=xml)
+
+
+def test_independent_set_is_chosen_among_the_motors_when_not_named(tmp_path):
+    """Exactly actuated: the motors; redundant: the DOF-sized subset of the motors with the
+    best-conditioned J_w at the reference pose."""
+    import itertools
+
+    import models
+    from dynamics.loops import LoopClosure
+
+    obj = _fourbar_problem(tmp_path, independent=None)
+    assert obj.joint_names == ("crank",)
+    model = models.load_mjcf(fivebar_xml(0.6, 0.35, 0.7, 0.4, 0.65, 1.7, 1.2))
+    motors = [a.joint for a in model.actuators]
+    chosen = LoopClosure(model, None, model.qpos0, candidates=motors)
+
+    def smin(indep):
+        lc = LoopClosure(model, list(indep), model.qpos0)
+        return lc.check_conditioning(model.qpos0[None])[0]
+
+    best = smin(chosen.independent)
+    assert all(best >= smin(s) - 1e-12 for s in itertools.combinations(motors, 2))
