@@ -45,19 +45,22 @@ class ClosedChainTorques:
         actuated: (na,) joint indices of the actuated joints, in u's order; ⊇ independent.
         weights: (na,) Ŵ of the split (the cost's weights).
         tau_ext: (n,) constant external joint torques, or None.
+        fast: compiled loop kernels; False runs the numpy reference path throughout.
     Attributes:
         n_in: d; n_out: na.
     """
 
     def __init__(self, model: Model, loop: LoopClosure, actuated, weights, tau_ext=None,
-                 threads: int | None = None):  # fmt: skip
+                 threads: int | None = None, fast: bool = True):  # fmt: skip
         self.model, self.loop = model, loop
         self.actuated = np.asarray(actuated, dtype=np.int64)
         self.weights = np.asarray(weights, dtype=float)
         self.tau_ext = None if tau_ext is None else np.asarray(tau_ext, dtype=float)
         self.threads = threads
         self.n_in, self.n_out = loop.independent.size, self.actuated.size
-        self.derivs = LoopDerivatives(loop)
+        self.fast = fast
+        loop.compiled().threads = threads
+        self.derivs = LoopDerivatives(loop, fast=fast)
         self.start = loop.q_ref[loop.dependent].copy()  # first sample's Newton start
         self._states = None
 
@@ -74,8 +77,7 @@ class ClosedChainTorques:
         runs are reproducible).  Raises LoopClosureError where Newton fails or J_w
         becomes singular.
         """
-        q = self.loop.solve(y, start=self.start)
-        J = self.loop.jacobian(q)
+        q, J = self.loop.solve(y, start=self.start, return_jacobian=True, fast=self.fast)
         self.loop.check_conditioning(q, J[:, :, self.loop.dependent])
         return q, J
 
@@ -91,8 +93,13 @@ class ClosedChainTorques:
         q, J = self.close(y)
         G, Jw_inv = self.derivs.first(q, J)
         qd = np.einsum("tnd,td->tn", G, yd)
-        gamma = np.zeros_like(qd)
-        gamma[:, self.loop.dependent] = -np.einsum("trs,ts->tr", Jw_inv, self.loop.bias(q, qd))
+        if self.fast:  # γ = D²q[ẏ, ẏ] = 2 c₂ along ẏ (dynamics.loop_taylor)
+            gamma = 2 * self.loop.compiled().taylor(q, G, Jw_inv, yd[:, None], 2)[2, :, 0]
+        else:
+            gamma = np.zeros_like(qd)
+            gamma[:, self.loop.dependent] = -np.einsum(
+                "trs,ts->tr", Jw_inv, self.loop.bias(q, qd)
+            )
         qdd = np.einsum("tnd,td->tn", G, ydd) + gamma
         out = (q, qd, qdd, G, Jw_inv)
         self._states = (key, out)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from dynamics.loops import LoopClosure, kinematics
+from dynamics.loops import LoopClosure
 
 _opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
 
@@ -199,36 +199,26 @@ def _taylor(parent, S, c1, Jw_inv, dep, eq_kind, eq_frames, P0, R0, relrot, row_
                 out[m, t, dd] = c[m]
 
 
+@nb.njit(parallel=True, **_opts)
+def _taylor_chunks(parent, S, c1, Jw_inv, dep, eq_kind, eq_frames, P0, R0, relrot, row_sel,
+                   order, out, nchunks):  # fmt: skip
+    """:func:`_taylor` on ``nchunks`` contiguous blocks of samples, one thread each."""
+    T = S.shape[0]
+    size = (T + nchunks - 1) // nchunks
+    for c in nb.prange(nchunks):
+        lo, hi = c * size, min(T, (c + 1) * size)
+        if lo < hi:
+            _taylor(parent, S[lo:hi], c1[lo:hi], Jw_inv[lo:hi], dep, eq_kind, eq_frames,
+                    P0[lo:hi], R0[lo:hi], relrot, row_sel, order, out[:, lo:hi])  # fmt: skip
+
+
+# Below this many (sample, direction) pairs per thread, threads cost more than they save.
+MIN_PAIRS_PER_THREAD = 1024
+
+
 def implicit_taylor_fast(loop: LoopClosure, q, G, Jw_inv, dirs, order: int) -> np.ndarray:
     """As :func:`dynamics.loop_taylor.implicit_taylor`, compiled; (order + 1, T, D, n)."""
-    model = loop.model
-    T, D, _ = dirs.shape
-    Tw, S = kinematics(model, q)
-    bodies = loop._bodies(Tw)
-    ne = len(loop.eqs)
-    P0 = np.empty((T, ne, 2, 3))
-    R0 = np.empty((T, ne, 2, 3, 3))
-    kinds = np.empty(ne, dtype=np.int64)
-    frames = np.empty((ne, 2), dtype=np.int64)
-    relrot = np.empty((ne, 3, 3))
-    for i, e in enumerate(loop.eqs):
-        T1, T2 = bodies[e.body1], bodies[e.body2]
-        R1, a1, a2 = loop._anchors(e, T1, T2)
-        P0[:, i, 0], P0[:, i, 1] = a1, a2
-        R0[:, i, 0], R0[:, i, 1] = R1, T2[:, :3, :3]
-        kinds[i] = 0 if e.type == "connect" else 1
-        frames[i] = model.bodies[e.body1].frame, model.bodies[e.body2].frame
-        relrot[i] = e.relpose[:3, :3]
-    out = np.zeros((order + 1, T, D, model.n))
-    out[0] = q[:, None]
-    out[1] = np.einsum("tnd,tkd->tkn", G, dirs)
-    _taylor(
-        np.ascontiguousarray(model.parent, dtype=np.int64), np.ascontiguousarray(S),
-        np.ascontiguousarray(out[1]), np.ascontiguousarray(Jw_inv),
-        np.ascontiguousarray(loop.dependent, dtype=np.int64), kinds, frames, P0, R0,
-        relrot, np.ascontiguousarray(loop.rows, dtype=np.int64), order, out,
-    )  # fmt: skip
-    return out
+    return loop.compiled().taylor(q, G, Jw_inv, dirs, order)
 
 
 # --- compiled residual, Jacobian and Newton solve (fast path of LoopClosure.solve) ----
@@ -377,12 +367,13 @@ def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, mask
 @nb.njit(**_opts)
 def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot,
                     masks, nrow, rows, indep, dep, y, w0, sequential, tol, max_iter, q_out,
-                    err_out):  # fmt: skip
+                    err_out, J_out):  # fmt: skip
     """Newton on h(y_t, w) = 0 per sample; one more step after ‖h‖ < tol.
 
     ``sequential``: sample t starts from sample t−1's solution (the first from w0[0]);
     otherwise from w0[t].  err_out[t] = ‖h‖ on success, −1 − ‖h‖ (< 0) where Newton did
     not converge or J_w is singular; later samples of a sequential solve are then skipped.
+    J_out[t] (r, n) receives the selected rows of ∂h/∂q at the solution.
     Returns the first failing sample, or −1.
     """
     T = y.shape[0]
@@ -432,12 +423,40 @@ def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, r
             w = w - np.linalg.solve(Jw, h)
         for i in range(r):
             q[dep[i]] = w[i]
+            for j in range(n):
+                J_out[t, i, j] = Jall[rows[i], j]
         q_out[t] = q
         if not ok:
             err_out[t] = -1.0 - (nrm if np.isfinite(nrm) else 1e300)
             return t
         err_out[t] = nrm
     return -1
+
+
+@nb.njit(**_opts)
+def _zero_order(parent, screw, home, eq_frames, offsets, locals_, q, S, P0, R0):
+    """Space screws S (T, n, 6), anchors P0 (T, ne, 2, 3) and rotations R0 (T, ne, 2, 3, 3)
+    of both bodies of every loop at the poses q (T, n)."""
+    T, n = q.shape
+    Tw = np.empty((n, 4, 4))
+    E = np.empty((4, 4))
+    f = np.empty((4, 4))
+    Tb = np.empty((4, 4))
+    for t in range(T):
+        _pose_chain(parent, screw, home, q[t], Tw, S[t], E, f)
+        for e in range(eq_frames.shape[0]):
+            for side in range(2):
+                fr = eq_frames[e, side]
+                if fr < 0:
+                    Tb[:, :] = offsets[e, side]
+                else:
+                    _mul44(Tw[fr], offsets[e, side], Tb)
+                for a in range(3):
+                    acc = Tb[a, 3]
+                    for b in range(3):
+                        acc += Tb[a, b] * locals_[e, side, b]
+                        R0[t, e, side, a, b] = Tb[a, b]
+                    P0[t, e, side, a] = acc
 
 
 class CompiledLoops:
@@ -472,6 +491,7 @@ class CompiledLoops:
         self.rows = np.ascontiguousarray(loop.rows, dtype=np.int64)
         self.indep = np.ascontiguousarray(loop.independent, dtype=np.int64)
         self.dep = np.ascontiguousarray(loop.dependent, dtype=np.int64)
+        self.threads: int | None = None  # None: numba's thread count
 
     def newton(self, y, w0, sequential: bool, tol: float, max_iter: int):
         """(q (T, n), err (T,), first failing sample or −1); see :func:`_newton_samples`."""
@@ -479,10 +499,36 @@ class CompiledLoops:
         T = y.shape[0]
         q = np.zeros((T, self.model_arrays[0].shape[0]))
         err = np.zeros(T)
+        J = np.zeros((T, self.rows.size, q.shape[1]))
         w0 = np.ascontiguousarray(np.atleast_2d(w0), dtype=float)
         bad = _newton_samples(
             *self.model_arrays, self.kinds, self.frames, self.offsets, self.locals_,
             self.relrot, self.masks, self.nrow, self.rows, self.indep, self.dep, y, w0,
-            sequential, tol, max_iter, q, err,
+            sequential, tol, max_iter, q, err, J,
         )  # fmt: skip
-        return q, err, int(bad)
+        return q, err, int(bad), J
+
+    def taylor(self, q, G, Jw_inv, dirs, order: int) -> np.ndarray:
+        """Implicit Taylor coefficients (order + 1, T, D, n), poses computed here too."""
+        T, D, _ = dirs.shape
+        n = q.shape[1]
+        ne = self.kinds.size
+        q = np.ascontiguousarray(q, dtype=float)
+        S = np.empty((T, n, 6))
+        P0 = np.empty((T, ne, 2, 3))
+        R0 = np.empty((T, ne, 2, 3, 3))
+        _zero_order(*self.model_arrays, self.frames, self.offsets, self.locals_, q, S, P0, R0)
+        out = np.zeros((order + 1, T, D, n))
+        out[0] = q[:, None]
+        out[1] = np.einsum("tnd,tkd->tkn", G, dirs)
+        args = (self.model_arrays[0], S, np.ascontiguousarray(out[1]),
+                np.ascontiguousarray(Jw_inv), self.dep, self.kinds, self.frames, P0, R0,
+                self.relrot, self.rows, order, out)  # fmt: skip
+        nchunks = min(T, (T * D) // MIN_PAIRS_PER_THREAD)
+        if nchunks > 1:  # only then ask numba, which starts its thread pool on first use
+            nchunks = min(nchunks, self.threads or nb.get_num_threads())
+        if nchunks > 1:
+            _taylor_chunks(*args, nchunks)
+        else:
+            _taylor(*args)
+        return out

@@ -299,7 +299,7 @@ class LoopClosure:
         """J̇ q̇, (T, r)."""
         return self._bias_all(q, qd)[:, self.rows]
 
-    def solve(self, y, w0=None, start=None, fast: bool = True) -> np.ndarray:
+    def solve(self, y, w0=None, start=None, fast: bool = True, return_jacobian: bool = False):
         """Close the loops at every sample: q with q[:, independent] = y.
 
         Newton's method on h(y, w) = 0, one more step after ‖h‖ < NEWTON_TOL.  Without
@@ -314,8 +314,9 @@ class LoopClosure:
             start: optional (n − d,) start of the first sample of a continuation.
             fast: use the compiled kernel (:mod:`dynamics.loop_kernel`); False runs the
                 numpy reference.
+            return_jacobian: also return ∂h/∂q (T, r, n) at the solution.
         Returns:
-            q (T, n).
+            q (T, n), and J with ``return_jacobian``.
         Raises:
             LoopClosureError: naming the sample, the residual and the joints, when Newton
                 does not converge or J_w is singular.
@@ -324,12 +325,8 @@ class LoopClosure:
         T = y.shape[0]
         first = self.q_ref[self.dependent] if start is None else np.asarray(start, float)
         if fast:
-            if self._compiled is None:
-                from dynamics.loop_kernel import CompiledLoops
-
-                self._compiled = CompiledLoops(self)
             seq = w0 is None
-            q, err, bad = self._compiled.newton(
+            q, err, bad, J = self.compiled().newton(
                 y, first[None] if seq else w0, seq, NEWTON_TOL, NEWTON_MAX_ITER
             )
             if bad >= 0:
@@ -339,15 +336,24 @@ class LoopClosure:
                     f"{-1.0 - err[bad]:.3g} after at most {NEWTON_MAX_ITER} Newton steps, or "
                     f"J_w singular); dependent joints {names}"
                 )
-            return q
+            return (q, J) if return_jacobian else q
         if w0 is None:
             out = np.empty((T, self.model.n))
             w = first[None]
             for t in range(T):
                 out[t : t + 1] = self._newton(y[t : t + 1], w, t0=t)
                 w = out[t : t + 1, self.dependent]
-            return out
-        return self._newton(y, np.asarray(w0, dtype=float), t0=0)
+        else:
+            out = self._newton(y, np.asarray(w0, dtype=float), t0=0)
+        return (out, self.jacobian(out)) if return_jacobian else out
+
+    def compiled(self):
+        """The loop data in the compiled kernels' layout (:mod:`dynamics.loop_kernel`)."""
+        if self._compiled is None:
+            from dynamics.loop_kernel import CompiledLoops
+
+            self._compiled = CompiledLoops(self)
+        return self._compiled
 
     def _newton(self, y, w, t0):
         q = np.empty((y.shape[0], self.model.n))

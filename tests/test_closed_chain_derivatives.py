@@ -147,6 +147,16 @@ def test_compiled_kernels_match_the_numpy_reference(name):
     assert_rel(lc.solve(y), lc.solve(y, fast=False), 0, atol=1e-12)
     w0 = q[:, lc.dependent] + 1e-3
     assert_rel(lc.solve(y, w0=w0), lc.solve(y, w0=w0, fast=False), 0, atol=1e-12)
+    # the multithreaded kernel: same coefficients, sample blocks on two threads
+    import dynamics.loop_kernel as lk
+
+    comp = lc.compiled()
+    saved = lk.MIN_PAIRS_PER_THREAD, comp.threads
+    try:
+        lk.MIN_PAIRS_PER_THREAD, comp.threads = 1, 2
+        assert_rel(implicit_taylor_fast(lc, q, G, Ji, dirs, 4), ref, 1e-13)
+    finally:
+        lk.MIN_PAIRS_PER_THREAD, comp.threads = saved
     slow = LoopDerivatives(lc, fast=False)
     for a, b in zip(LoopDerivatives(lc).derivatives(q, y, G, Ji, 2),
                     slow.derivatives(q, y, G, Ji, 2), strict=True):  # fmt: skip
@@ -273,3 +283,21 @@ def test_objective_derivatives_redundant_fivebar(tmp_path):
     assert obj.loop.dof == 2 and obj.stage.n_out == 3
     rng = np.random.default_rng(6)
     _check_derivatives(obj, obj.x0 + 0.05 * rng.standard_normal(obj.n))
+
+
+@pytest.mark.parametrize("name", ["closed_chain", "rower"])
+def test_stage_fast_path_matches_the_reference_path(name):
+    """Compiled loop solve and Taylor kernels against the plain numpy path, end to end."""
+    model, lc, ext = _bundled(name)
+    rng = np.random.default_rng(7)
+    act = [a.joint for a in model.actuators]
+    w = rng.uniform(0.5, 2, len(act))
+    fast = ClosedChainTorques(model, lc, act, w, ext)
+    slow = ClosedChainTorques(model, lc, act, w, ext, fast=False)
+    q, yd = _near_ref(lc, 5, rng)
+    z = (q[:, lc.independent], yd, rng.uniform(-1, 1, yd.shape))
+    lam = rng.standard_normal((5, len(act)))
+    for a, b in zip(fast.second(*z, lam), slow.second(*z, lam), strict=True):
+        assert_rel(a, b, 1e-12)
+    for a, b in zip(fast.jacobian(*z), slow.jacobian(*z), strict=True):
+        assert_rel(a, b, 1e-12)
