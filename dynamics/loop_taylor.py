@@ -28,6 +28,7 @@ Shapes: q (T, n); directions (T, D, d); Taylor coefficients (order + 1, T, D, n)
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 
@@ -222,7 +223,7 @@ class LoopDerivatives:
             """D^m q[x, …, x] at x = Σ e_ms + g v̂, (T, n); zero at x = 0."""
             if not ms and g == 0:
                 return 0.0
-            return float(np.prod(np.arange(1, m + 1))) * c[m, :, index[(tuple(sorted(ms)), g)]]
+            return math.factorial(m) * c[m, :, index[(tuple(sorted(ms)), g)]]
 
         n = q.shape[1]
         D2 = np.empty((T, n, d, d))

@@ -541,3 +541,17 @@ def test_format_comparison_aligns_columns_and_prints_non_finite():
     # numeric columns are right-aligned: the Iterations cells end where its header ends
     end = lines[0].index("Iterations") + len("Iterations")
     assert lines[2][end - 1] == "1" and lines[3][end - 1] == "1"
+
+
+@pytest.mark.parametrize("name, max_iter", [("closed_chain", "200"), ("rower", "1000")])
+def test_compare_closed_chains_table(capsys, name, max_iter):
+    """Table I style on the closed chains: Newton and BFGS converge to the same J."""
+    code, out, _ = run(capsys, "compare", name, "--solvers", "newton,bfgs", "--max-iter",
+                       max_iter)  # fmt: skip
+    assert code == 0
+    rows = parse_table(out)
+    assert [r[0] for r in rows] == ["newton", "bfgs"]
+    assert [r[5] for r in rows] == ["converged", "converged"]
+    (_, it_n, _, J_n, g_n, _), (_, it_b, _, J_b, g_b, _) = rows
+    assert float(J_n) == pytest.approx(float(J_b), rel=1e-5)
+    assert int(it_n) < int(it_b)

@@ -1,0 +1,63 @@
+"""Solver benchmarks on the closed chains: full solves of closed_chain and rower from x0.
+
+Every run stops at the paper's ‖g‖ < 1e-2 and checks that it reached analytic Newton's J
+(to 1e-5 relative), so the ratios compare equal answers; they are printed after the table
+(tests/bench/conftest.py).  The finite-difference foils take minutes on the rower (the dense
+Hessian costs 4N² = 3600 evaluations of J per iteration), so under ``--benchmark-disable``
+(CI) they are skipped; the analytic solvers still run once there as plain tests.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import solvers
+from models.problem import build, load_problem
+
+MAX_ITER = 1000  # the rower's BFGS takes about 350 iterations
+
+
+@pytest.fixture(scope="module", params=["closed_chain", "rower"])
+def problem(request):
+    obj = build(load_problem(request.param), threads=1)
+    ref = solvers.minimize(obj, method="newton")  # also warms the compiled kernels
+    assert ref.success
+    return request.param, obj, ref.fun
+
+
+def _run(benchmark, problem, method, rounds, baseline=None, slow=False, **options):
+    name, obj, J_ref = problem
+    if slow and benchmark.disabled:
+        pytest.skip("finite-difference foil: minutes per solve; run with --benchmark-only")
+    benchmark.group = f"{name} solve, |g| < 1e-2"
+    if baseline:
+        benchmark.extra_info["baseline"] = f"{baseline}[{name}]"
+    res = benchmark.pedantic(
+        solvers.minimize, (obj,), dict(method=method, max_iter=MAX_ITER, **options),
+        rounds=rounds, warmup_rounds=0 if slow else 1,
+    )  # fmt: skip
+    assert res.success, res.message
+    assert res.fun == pytest.approx(J_ref, rel=1e-5)
+    benchmark.extra_info.update(nit=res.nit, nfev=res.nfev, ngev=res.ngev, nhev=res.nhev)
+
+
+def test_newton(benchmark, problem):
+    _run(benchmark, problem, "newton", rounds=10)
+
+
+def test_bfgs(benchmark, problem):
+    _run(benchmark, problem, "bfgs", rounds=3, baseline="test_newton")
+
+
+def test_fd_newton_dense(benchmark, problem):
+    _run(benchmark, problem, "fd_newton", rounds=1, baseline="test_newton", slow=True,
+         hessian="dense")  # fmt: skip
+
+
+def test_fd_newton_grouped(benchmark, problem):
+    _run(benchmark, problem, "fd_newton", rounds=1, baseline="test_newton", slow=True,
+         hessian="grouped")  # fmt: skip
+
+
+def test_fd_bfgs(benchmark, problem):
+    _run(benchmark, problem, "fd_bfgs", rounds=1, baseline="test_bfgs", slow=True)
