@@ -307,8 +307,10 @@ def _body_names(m) -> list[str]:
 
 
 def _positions(obj, m, x, t) -> np.ndarray:
-    """MuJoCo qpos (T, nq) of the plan x at times t (trees: q is qpos)."""
-    q = obj.trajectory(x, t)[0]
+    """MuJoCo qpos (T, nq) of the plan x at times t (q is qpos; closed chains: every joint,
+    the loops solved)."""
+    z = obj.trajectory(x, t)
+    q = z[0] if getattr(obj, "loop", None) is None else obj.stage.states(*z)[0]
     if q.shape[1] != m.nq:
         raise ValueError(
             f"the plan has {q.shape[1]} joint coordinates but the MuJoCo model has nq = {m.nq}"
@@ -628,7 +630,8 @@ def write_recording(tmp: Path, problems: Sequence[ProblemReport], models: dict) 
             if p.validation is not None:
                 rp = p.validation.replay
                 _log_motion(rec, m, f"{pn}/replay", rp.t, body_poses(m, rp.q_sim), REPLAY_TINT)
-                _log_series(rec, f"{pn}/q_replay", rp.t, p.obj.joint_names, rp.q_sim)
+                _log_series(rec, f"{pn}/q_replay", rp.t, p.validation.replay_joint_names,
+                            rp.q_sim)  # fmt: skip
         rec.flush()
     finally:
         rec.disconnect()

@@ -15,7 +15,18 @@ Three independent checks of a plan (the spline solution x of a problem):
 3. **The cost, recomputed.** J from ``mj_rne`` on a Gauss–Legendre rule ten times finer
    than the problem's, against the optimiser's J.
 
-Closed chains are not validated here yet (their replay needs stiff equality constraints).
+Closed chains (MJCF ``connect``/``weld`` loops) get the same three checks, adapted:
+
+1. the replay keeps the loops as MuJoCo's equality constraints, made stiff: solref
+   (2·dt, 1) for every equality (MuJoCo's constraints are soft; its model-tuning guide puts
+   the time constant at no less than two timesteps) and solimp :data:`LOOP_SOLIMP`, and
+   reports the largest loop residual along the rollout;
+2. at every node, u must satisfy Bᵀu + τ_ext + Jᵀλ = M q̈ + bias − passive for some λ, with
+   J MuJoCo's dense equality Jacobian and B its ``actuator_moment`` (the closed-chain
+   issue's residual test); reported as the largest least-squares residual relative to
+   max(‖M q̈ + bias‖, 1 N·m);
+3. J from MuJoCo's terms alone: the weighted minimum-norm u solving those equations (in the
+   null space of J), on the 10× finer rule.
 """
 
 from __future__ import annotations
@@ -29,6 +40,11 @@ import numpy as np
 from models.errors import ProblemError
 
 DEFAULT_TIMESTEP = 2e-3  # s; RK4
+# Equality impedance of the replayed loops: MuJoCo's largest (0.9999) over the whole width,
+# so the loops are as hard as MuJoCo allows.  Measured on the Newton optima at dt = 2 ms:
+# max |q_sim − q_plan| 2.8e-3 rad (closed_chain) and 1.0e-2 (rower) with it, 1.2e-2 and
+# 6.7e-2 with MuJoCo's default solimp (0.9, 0.95, 0.001, 0.5, 2).
+LOOP_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -42,6 +58,8 @@ class Replay:
         q_plan: (K+1, n) planned joint positions at the same times.
         max_error: (n,) max over time of |q_sim − q_plan| per joint, rad or m.
         clamped: True if MuJoCo clamped a control to its ctrlrange.
+        loop_residual: closed chains: max over time of ‖h(q_sim)‖ (m and rad), else None.
+        solref: closed chains: the equality solref (timeconst, dampratio) used, else None.
     """
 
     timestep: float
@@ -50,6 +68,8 @@ class Replay:
     q_plan: np.ndarray
     max_error: np.ndarray
     clamped: bool
+    loop_residual: float | None = None
+    solref: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -82,11 +102,24 @@ class Validation:
         err2 = ", ".join(
             f"{n} {e:.3g}" for n, e in zip(names, self.replay_half.max_error, strict=True)
         )
-        return [
+        out = [
             f"replay dt = {self.replay.timestep * 1e3:g} ms: max |q_sim − q_plan| {err}",
             f"replay dt = {self.replay_half.timestep * 1e3:g} ms: max |q_sim − q_plan| {err2}",
             f"observed order: {self.order:.2f}",
-            f"mj_inverse vs planned torques: max relative error {self.inverse_rel_error:.3g}",
+        ]
+        for r in (self.replay, self.replay_half) if self.replay.solref else ():
+            out.append(
+                f"replay dt = {r.timestep * 1e3:g} ms: loop residual max {r.loop_residual:.3g} "
+                f"with equality solref ({r.solref[0]:g}, {r.solref[1]:g}), solimp "
+                f"({', '.join(f'{v:g}' for v in LOOP_SOLIMP)})"
+            )
+        inverse = (
+            "equations of motion with MuJoCo's equality Jacobian: max relative residual"
+            if self.replay.solref
+            else "mj_inverse vs planned torques: max relative error"
+        )
+        return out + [
+            f"{inverse} {self.inverse_rel_error:.3g}",
             f"J: optimiser {self.cost:.10g}, mj_rne on a 10x finer quadrature "
             f"{self.cost_mujoco:.10g}, relative difference {self.cost_rel_diff:.3g}",
         ]
@@ -115,15 +148,19 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
         torque_time: "midpoint" applies u(t_k + dt/2) during step k (second order);
             "start" applies u(t_k), which is only first order (kept as a control).
     """
-    if obj.model.equalities:
-        raise ProblemError("replay of closed chains is not supported yet")
+    closed = getattr(obj, "loop", None) is not None
     m = _mujoco_model(obj, timestep)
+    solref = None
+    if closed:  # stiff loops: time constant 2 dt, critical damping, impedance ≈ 1
+        solref = (2 * timestep, 1.0)
+        m.eq_solref[:] = solref
+        m.eq_solimp[:] = LOOP_SOLIMP
     d = mujoco.MjData(m)
     steps = int(round(obj.spline.t_f / timestep))
     if not math.isclose(steps * timestep, obj.spline.t_f, rel_tol=1e-9):
         raise ProblemError(f"timestep {timestep} does not divide t_f = {obj.spline.t_f}")
     t = np.arange(steps + 1) * timestep
-    q_plan = obj.trajectory(x, t)[0]
+    q_plan = _plan(obj, x, t)[0]
     if torque_time not in ("midpoint", "start"):
         raise ProblemError(f"torque_time: got {torque_time!r}, expected 'midpoint' or 'start'")
     mid = (np.arange(steps) + (0.5 if torque_time == "midpoint" else 0.0)) * timestep
@@ -136,14 +173,18 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
     q_sim = np.empty_like(q_plan)
     q_sim[0] = d.qpos
     clamped = False
+    gears = np.array([a.gear for a in obj.model.actuators])
     for k in range(steps):
         d.qfrc_applied[:] = ext
-        for j in range(obj.model.n):
-            if j in motor:
-                a, gear = motor[j]
-                d.ctrl[a] = tau[k, j] / gear
-            else:
-                d.qfrc_applied[j] += tau[k, j]
+        if closed:  # u is per actuator, in obj.model.actuators' order
+            d.ctrl[:] = tau[k] / gears
+        else:
+            for j in range(obj.model.n):
+                if j in motor:
+                    a, gear = motor[j]
+                    d.ctrl[a] = tau[k, j] / gear
+                else:
+                    d.qfrc_applied[j] += tau[k, j]
         if m.nu:
             lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
             lim = m.actuator_ctrllimited.astype(bool)
@@ -151,7 +192,57 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
         mujoco.mj_step(m, d)
         q_sim[k + 1] = d.qpos
     err = np.abs(q_sim - q_plan).max(axis=0)
-    return Replay(timestep, t, q_sim, q_plan, err, clamped)
+    loop_res = None
+    if closed:
+        loop_res = float(np.linalg.norm(obj.loop.residual(q_sim), axis=1).max())
+    return Replay(timestep, t, q_sim, q_plan, err, clamped, loop_res, solref)
+
+
+def _plan(obj, x, t):
+    """q, q̇, q̈ of every joint at times t (closed chains: the loops solved)."""
+    z = obj.trajectory(x, t)
+    if getattr(obj, "loop", None) is None:
+        return z
+    return obj.stage.states(*z)[:3]
+
+
+def _equality_terms(m, d, q, qd, qdd):
+    """At one state: MuJoCo's dense equality Jacobian J, B = actuator_moment (gear
+    included), M q̈ + qfrc_bias (mj_rne) and qfrc_passive."""
+    d.qpos[:], d.qvel[:] = q, qd
+    mujoco.mj_forward(m, d)
+    rows = d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+    J = d.efc_J.reshape(d.nefc, m.nv)[rows].copy()
+    B = np.zeros((m.nu, m.nv))
+    mujoco.mju_sparse2dense(B, d.actuator_moment, d.moment_rownnz, d.moment_rowadr,
+                            d.moment_colind)  # fmt: skip
+    rne = np.zeros(m.nv)
+    d.qacc[:] = qdd
+    mujoco.mj_rne(m, d, 1, rne)
+    return J, B, rne, d.qfrc_passive.copy()
+
+
+def _dense_model(obj):
+    m = _mujoco_model(obj, DEFAULT_TIMESTEP)
+    m.opt.jacobian = int(mujoco.mjtJacobian.mjJAC_DENSE)
+    return m, mujoco.MjData(m)
+
+
+def _closed_chain_residual(obj, x) -> float:
+    """max over nodes of the least-squares residual of Bᵀu + τ_ext + Jᵀλ = M q̈ + bias −
+    passive, relative to max(‖M q̈ + bias‖, 1)."""
+    m, d = _dense_model(obj)
+    q, qd, qdd = _plan(obj, x, obj.quad.t)
+    u = obj.torques(x, obj.quad.t)
+    gears = np.array([a.gear for a in obj.model.actuators])
+    ext = _external(obj)
+    worst = 0.0
+    for s in range(q.shape[0]):
+        J, B, rne, passive = _equality_terms(m, d, q[s], qd[s], qdd[s])
+        rhs = rne - passive - ext - B.T @ (u[s] / gears)
+        lam, *_ = np.linalg.lstsq(J.T, rhs, rcond=None)
+        worst = max(worst, float(np.linalg.norm(J.T @ lam - rhs) / max(np.linalg.norm(rne), 1)))
+    return worst
 
 
 def inverse_dynamics_error(obj, x) -> float:
@@ -184,10 +275,12 @@ def mujoco_cost(obj, x, refine: int = 10) -> float:
     )
     half, mid = np.diff(edges)[:, None] / 2, (edges[1:] + edges[:-1])[:, None] / 2
     nodes, weights = (mid + half * xg).ravel(), (half * wg).ravel()
+    ext = _external(obj)
+    if getattr(obj, "loop", None) is not None:
+        return _closed_chain_cost(obj, x, nodes, weights, ext)
     m = _mujoco_model(obj, DEFAULT_TIMESTEP)
     d = mujoco.MjData(m)
     q, qd, qdd = obj.trajectory(x, nodes)
-    ext = _external(obj)
     total = 0.0
     rne = np.zeros(m.nv)
     for s in range(q.shape[0]):
@@ -200,6 +293,26 @@ def mujoco_cost(obj, x, refine: int = 10) -> float:
     return total
 
 
+def _closed_chain_cost(obj, x, nodes, weights, ext) -> float:
+    """J with u from MuJoCo's terms alone: the Ŵ-minimum-norm u with Nᵀ(B/gear)ᵀu =
+    Nᵀ(M q̈ + bias − passive − τ_ext), N = null(J) (the constraint forces drop out)."""
+    m, d = _dense_model(obj)
+    q, qd, qdd = _plan(obj, x, nodes)
+    gears = np.array([a.gear for a in obj.model.actuators])
+    winv = 1.0 / obj.cost.weights
+    total = 0.0
+    for s in range(q.shape[0]):
+        J, B, rne, passive = _equality_terms(m, d, q[s], qd[s], qdd[s])
+        _, sv, Vt = np.linalg.svd(J)
+        rank = int(np.sum(sv > 1e-9 * max(1.0, sv.max(initial=0.0))))
+        N = Vt[rank:].T
+        A = N.T @ (B / gears[:, None]).T  # (dof, na)
+        b = N.T @ (rne - passive - ext)
+        u = winv * (A.T @ np.linalg.solve((A * winv) @ A.T, b))
+        total += weights[s] * float(obj.cost.value(u[None])[0])
+    return total
+
+
 def validate(obj, x, timestep: float = DEFAULT_TIMESTEP) -> Validation:
     """Run the three checks of the module docstring on the plan x."""
     r1 = replay(obj, x, timestep)
@@ -208,7 +321,9 @@ def validate(obj, x, timestep: float = DEFAULT_TIMESTEP) -> Validation:
     order = math.log2(e1 / e2) if e2 > 0 else math.inf
     J = obj.fun(x) - obj.terminal_penalty(x)[0]  # the integral only: Φ is not a torque
     Jm = mujoco_cost(obj, x)
+    closed = getattr(obj, "loop", None) is not None
+    inverse = _closed_chain_residual(obj, x) if closed else inverse_dynamics_error(obj, x)
     return Validation(
-        r1, r2, order, inverse_dynamics_error(obj, x), J, Jm, abs(Jm - J) / abs(J),
-        replay_joint_names=tuple(obj.joint_names),
+        r1, r2, order, inverse, J, Jm, abs(Jm - J) / abs(J),
+        replay_joint_names=tuple(obj.model.joint_names),
     )  # fmt: skip

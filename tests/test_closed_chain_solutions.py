@@ -78,6 +78,8 @@ def test_solvers_agree_on_J(name, method, max_iter):
     other = minimize(obj, method=method, tol=1e-2, max_iter=max_iter)
     assert other.success, other.message
     assert abs(other.fun - res.fun) <= 1e-5 * abs(res.fun)
+    q, qd, qdd, u = _trajectory(obj, other.x, obj.quad.t)  # this optimum is closed too
+    assert np.abs(obj.loop.residual(q)).max() <= 1e-10
 
 
 def test_rower_split_uses_all_seven_motors():

@@ -77,7 +77,10 @@ def test_summary_mentions_every_problem_and_the_paper(paper):
     assert cells[1] == "9" and cells[5] == "converged"
     assert math.isclose(float(cells[3]), NEWTON_J, rel_tol=1e-6)
     assert "**Not yet supported:**" not in text
-    assert text.count("not validated: not yet supported: replay of closed chains") == 2
+    assert "not validated" not in text
+    # every problem's best converged run is replayed in MuJoCo; the loops with stiff solref
+    assert text.count("### MuJoCo validation (") == 3
+    assert text.count("loop residual max") == 4  # closed_chain and rower, dt and dt/2
     # the validation of the best converged solution (newton)
     assert "### MuJoCo validation (newton)" in text and "observed order: 2.0" in text
     # the side-by-side with the paper: its numbers next to ours
@@ -115,9 +118,11 @@ def test_recording_and_plots_exist(paper):
     assert {"/two_link/plan/link2", "/two_link/replay/link2"} <= entities
     for kind in ("convergence", "torques", "snapshots"):
         assert (out / f"{kind}_two_link.png").stat().st_size > 5_000
-    for name in ("closed_chain", "rower"):  # no replay yet, hence no snapshots
-        for kind in ("convergence", "torques"):
+    for name in ("closed_chain", "rower"):
+        for kind in ("convergence", "torques", "snapshots"):
             assert (out / f"{kind}_{name}.png").stat().st_size > 5_000
+        for kind in ("plan", "replay"):
+            assert any(e.startswith(f"/{name}/{kind}/") for e in entities), (name, kind)
 
 
 def test_existing_report_needs_force_and_budget_exhaustion_shows(paper, capsys):
