@@ -12,8 +12,8 @@ wall-clock budget is the real cap. The finite-difference methods are the foil, n
 subject: they get at most :data:`FD_BUDGET` seconds each, so the whole job stays near two
 minutes. A run that exhausts its budget shows ``budget_exhausted`` with its best J and the
 time it was reached. A problem that cannot be built is listed with the error, never with
-numbers; the MuJoCo replay of the closed chains is not built yet, and their validation note
-says so.
+numbers. The closed chains are replayed with their loops as stiff equality constraints
+(:mod:`harness.validate`).
 
 ``--quick`` (for tests) runs only the paper's three methods (steepest descent, modified
 Newton, BFGS) with a 5 s budget each.
