@@ -61,7 +61,8 @@ class ClosedChainTorques:
         self.fast = fast
         loop.compiled().threads = threads
         self.derivs = LoopDerivatives(loop, fast=fast)
-        self.start = loop.q_ref[loop.dependent].copy()  # first sample's Newton start
+        # (y, w) where every continuation starts: the reference pose, or the start pose
+        self.start = (loop.q_ref[loop.independent].copy(), loop.q_ref[loop.dependent].copy())
         self._states = None
 
     # -- loops ------------------------------------------------------------------------

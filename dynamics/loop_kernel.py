@@ -366,19 +366,23 @@ def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, mask
 
 @nb.njit(**_opts)
 def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot,
-                    masks, nrow, rows, indep, dep, y, w0, sequential, tol, max_iter, q_out,
-                    err_out, J_out):  # fmt: skip
+                    masks, nrow, rows, indep, dep, y, w0, sequential, y_start, max_step, tol,
+                    max_iter, q_out, err_out, J_out):  # fmt: skip
     """Newton on h(y_t, w) = 0 per sample; one more step after ‖h‖ < tol.
 
-    ``sequential``: sample t starts from sample t−1's solution (the first from w0[0]);
-    otherwise from w0[t].  err_out[t] = ‖h‖ on success, −1 − ‖h‖ (< 0) where Newton did
-    not converge or J_w is singular; later samples of a sequential solve are then skipped.
-    J_out[t] (r, n) receives the selected rows of ∂h/∂q at the solution.
+    ``sequential``: continuation in time.  The path from the last solved point (the first:
+    (y_start, w0[0])) to y_t is cut into straight sub-steps of at most ``max_step`` in every
+    independent joint; each starts from the first-order prediction w + G_w Δy and is
+    solved by Newton, so coarse samples cannot jump to another assembly mode.  Otherwise
+    every sample starts from w0[t].  err_out[t] = ‖h‖ on success, −1 − ‖h‖ (< 0) where
+    Newton did not converge or J_w is singular; later samples are then skipped.  J_out[t]
+    (r, n) receives the selected rows of ∂h/∂q at the solution.
     Returns the first failing sample, or −1.
     """
     T = y.shape[0]
     n = parent.shape[0]
     r = rows.shape[0]
+    d = indep.shape[0]
     Tw = np.empty((n, 4, 4))
     S = np.empty((n, 6))
     E = np.empty((4, 4))
@@ -386,41 +390,73 @@ def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, r
     Tb = np.empty((2, 4, 4))
     h = np.empty(r)
     Jw = np.empty((r, r))
+    Jy_dy = np.empty(r)
     hall = np.empty(nrow)
     Jall = np.empty((nrow, n))
     q = np.empty(n)
     w = w0[0].copy()
+    y_prev = y_start.copy()
+    ys = np.empty(d)
     for t in range(T):
-        if not sequential:
+        nsub = 1
+        if sequential:
+            big = 0.0
+            for i in range(d):
+                big = max(big, abs(y[t, i] - y_prev[i]))
+            nsub = max(1, int(np.ceil(big / max_step)))
+        else:
             w = w0[t].copy()
-        for i in range(indep.shape[0]):
-            q[indep[i]] = y[t, i]
-        extra = 1
         ok = False
         nrm = np.inf
-        for _ in range(max_iter):
-            for i in range(r):
-                q[dep[i]] = w[i]
-            _pose_chain(parent, screw, home, q, Tw, S, E, f)
-            _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, masks,
-                               hall, Jall, Tb)  # fmt: skip
-            for i in range(r):
-                h[i] = hall[rows[i]]
-                for j in range(r):
-                    Jw[i, j] = Jall[rows[i], dep[j]]
-            nrm = np.sqrt(np.sum(h * h))
-            if not np.isfinite(nrm):
-                break
-            if nrm < tol:
-                if extra == 0:
-                    ok = True
+        for sub in range(1, nsub + 1):
+            for i in range(d):
+                ys[i] = y_prev[i] + (y[t, i] - y_prev[i]) * sub / nsub if sequential else y[t, i]
+                q[indep[i]] = ys[i]
+            if sequential and nsub > 1:  # predictor: J_w δw = −J_y δy at the last point
+                for i in range(d):
+                    q[indep[i]] = ys[i] - (y[t, i] - y_prev[i]) / nsub
+                for i in range(r):
+                    q[dep[i]] = w[i]
+                _pose_chain(parent, screw, home, q, Tw, S, E, f)
+                _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot,
+                                   masks, hall, Jall, Tb)  # fmt: skip
+                for i in range(r):
+                    acc = 0.0
+                    for j in range(d):
+                        acc += Jall[rows[i], indep[j]] * (y[t, j] - y_prev[j]) / nsub
+                    Jy_dy[i] = -acc
+                    for j in range(r):
+                        Jw[i, j] = Jall[rows[i], dep[j]]
+                if abs(np.linalg.det(Jw)) > 1e-300:
+                    w = w + np.linalg.solve(Jw, Jy_dy)
+                for i in range(d):
+                    q[indep[i]] = ys[i]
+            extra = 1
+            ok = False
+            for _ in range(max_iter):
+                for i in range(r):
+                    q[dep[i]] = w[i]
+                _pose_chain(parent, screw, home, q, Tw, S, E, f)
+                _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot,
+                                   masks, hall, Jall, Tb)  # fmt: skip
+                for i in range(r):
+                    h[i] = hall[rows[i]]
+                    for j in range(r):
+                        Jw[i, j] = Jall[rows[i], dep[j]]
+                nrm = np.sqrt(np.sum(h * h))
+                if not np.isfinite(nrm):
                     break
-                extra -= 1
-            # singular J_w: LU without pivot failure check is not available; test the
-            # determinant's scale instead (the caller names the sample)
-            if abs(np.linalg.det(Jw)) < 1e-300:
+                if nrm < tol:
+                    if extra == 0:
+                        ok = True
+                        break
+                    extra -= 1
+                # a singular J_w ends the solve (the caller names the sample)
+                if abs(np.linalg.det(Jw)) < 1e-300:
+                    break
+                w = w - np.linalg.solve(Jw, h)
+            if not ok:
                 break
-            w = w - np.linalg.solve(Jw, h)
         for i in range(r):
             q[dep[i]] = w[i]
             for j in range(n):
@@ -430,6 +466,8 @@ def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, r
             err_out[t] = -1.0 - (nrm if np.isfinite(nrm) else 1e300)
             return t
         err_out[t] = nrm
+        for i in range(d):
+            y_prev[i] = y[t, i]
     return -1
 
 
@@ -493,8 +531,10 @@ class CompiledLoops:
         self.dep = np.ascontiguousarray(loop.dependent, dtype=np.int64)
         self.threads: int | None = None  # None: numba's thread count
 
-    def newton(self, y, w0, sequential: bool, tol: float, max_iter: int):
-        """(q (T, n), err (T,), first failing sample or −1); see :func:`_newton_samples`."""
+    def newton(self, y, w0, sequential: bool, tol: float, max_iter: int, y_start=None,
+               max_step: float = np.inf):  # fmt: skip
+        """(q (T, n), err (T,), first failing sample or −1, J (T, r, n)); see
+        :func:`_newton_samples`."""
         y = np.ascontiguousarray(y, dtype=float)
         T = y.shape[0]
         q = np.zeros((T, self.model_arrays[0].shape[0]))
@@ -504,7 +544,9 @@ class CompiledLoops:
         bad = _newton_samples(
             *self.model_arrays, self.kinds, self.frames, self.offsets, self.locals_,
             self.relrot, self.masks, self.nrow, self.rows, self.indep, self.dep, y, w0,
-            sequential, tol, max_iter, q, err, J,
+            sequential,
+            np.ascontiguousarray(y[0] if y_start is None else y_start, dtype=float),
+            float(max_step), tol, max_iter, q, err, J,
         )  # fmt: skip
         return q, err, int(bad), J
 

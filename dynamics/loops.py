@@ -39,6 +39,11 @@ NEWTON_TOL = 1e-13
 NEWTON_MAX_ITER = 50
 # A selected-row Jacobian whose smallest singular value falls below this is singular.
 SINGULAR_TOL = 1e-9
+# Continuation sub-step: at most this change of any independent joint (rad or m) between
+# two Newton solves, each started from the first-order prediction, so that coarse samples
+# (a plot's few frames) stay in the assembly mode (measured: 7 samples over the rower's
+# drive jumped to another branch without it).
+MAX_CONTINUATION_STEP = 0.05
 
 
 def _vee_skew_part(E):
@@ -303,15 +308,17 @@ class LoopClosure:
         """Close the loops at every sample: q with q[:, independent] = y.
 
         Newton's method on h(y, w) = 0, one more step after ‖h‖ < NEWTON_TOL.  Without
-        ``w0`` the samples are solved in time order, each warm-started from the previous
-        one (continuation in time) and the first from ``start`` (default: the reference
-        pose's dependent joints, hence its assembly mode); with ``w0`` (T, n − d), all
-        samples start from it at once.
+        ``w0`` the samples are solved in time order (continuation): the straight path from
+        ``start`` (default: the reference pose, hence its assembly mode) to the first
+        sample and on from sample to sample is cut into sub-steps of at most
+        MAX_CONTINUATION_STEP, each solved from the first-order prediction.  With ``w0``
+        (T, n − d), all samples start from it at once.
 
         Args:
             y: (T, d) independent joint positions.
             w0: optional (T, n − d) starting guess for the dependent joints.
-            start: optional (n − d,) start of the first sample of a continuation.
+            start: optional (y, w) pair, (d,) and (n − d,), a closed pose where the
+                continuation starts (default: the reference pose).
             fast: use the compiled kernel (:mod:`dynamics.loop_kernel`); False runs the
                 numpy reference.
             return_jacobian: also return ∂h/∂q (T, r, n) at the solution.
@@ -323,12 +330,16 @@ class LoopClosure:
         """
         y = np.asarray(y, dtype=float)
         T = y.shape[0]
-        first = self.q_ref[self.dependent] if start is None else np.asarray(start, float)
+        if start is None:
+            y_first, first = self.q_ref[self.independent], self.q_ref[self.dependent]
+        else:
+            y_first, first = (np.asarray(a, dtype=float) for a in start)
         if fast:
             seq = w0 is None
             q, err, bad, J = self.compiled().newton(
-                y, first[None] if seq else w0, seq, NEWTON_TOL, NEWTON_MAX_ITER
-            )
+                y, first[None] if seq else w0, seq, NEWTON_TOL, NEWTON_MAX_ITER,
+                y_start=y_first, max_step=MAX_CONTINUATION_STEP,
+            )  # fmt: skip
             if bad >= 0:
                 names = [self.model.joint_names[i] for i in self.dependent]
                 raise LoopClosureError(
@@ -339,10 +350,23 @@ class LoopClosure:
             return (q, J) if return_jacobian else q
         if w0 is None:
             out = np.empty((T, self.model.n))
-            w = first[None]
+            w, y_prev = first[None], y_first
             for t in range(T):
-                out[t : t + 1] = self._newton(y[t : t + 1], w, t0=t)
-                w = out[t : t + 1, self.dependent]
+                nsub = max(1, int(np.ceil(np.abs(y[t] - y_prev).max() / MAX_CONTINUATION_STEP)))
+                for s in range(1, nsub + 1):
+                    ys = (y_prev + (y[t] - y_prev) * s / nsub)[None]
+                    if nsub > 1:  # predictor w + G_w Δy from the last point
+                        qp = np.empty((1, self.model.n))
+                        qp[:, self.independent] = ys - (y[t] - y_prev) / nsub
+                        qp[:, self.dependent] = w
+                        J = self.jacobian(qp)[0]
+                        w = w + np.linalg.solve(
+                            J[:, self.dependent], -J[:, self.independent] @ (y[t] - y_prev) / nsub
+                        )
+                    qs = self._newton(ys, w, t0=t)
+                    w = qs[:, self.dependent]
+                out[t] = qs[0]
+                y_prev = y[t]
         else:
             out = self._newton(y, np.asarray(w0, dtype=float), t0=0)
         return (out, self.jacobian(out)) if return_jacobian else out

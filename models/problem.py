@@ -528,7 +528,7 @@ def _check_closes(loop, q0, qf, where: str) -> np.ndarray:
     """The loops close at the start and end poses, reached by continuation from q_ref.
 
     Returns:
-        (n − d,) the dependent joints at the start pose.
+        (y, w) at the start pose, (d,) and (n − d,).
     """
     from models.errors import LoopClosureError
 
@@ -539,7 +539,8 @@ def _check_closes(loop, q0, qf, where: str) -> np.ndarray:
         y = a + np.linspace(0.0, 1.0, 41)[:, None] * (b - a)
         try:
             q = loop.solve(y, start=start)
-            start = q[-1, loop.dependent] if start is None else start
+            if start is None:
+                start = (q[-1, loop.independent].copy(), q[-1, loop.dependent].copy())
         except LoopClosureError as e:
             raise ProblemError(
                 f"{where}: key '{label}': the loops cannot be closed at the {label} pose, "

@@ -174,3 +174,15 @@ def test_independent_set_is_chosen_among_the_motors_when_not_named(tmp_path):
 
     best = smin(chosen.independent)
     assert all(best >= smin(s) - 1e-12 for s in itertools.combinations(motors, 2))
+
+
+@pytest.mark.parametrize("name", ["closed_chain", "rower"])
+def test_coarse_samples_stay_in_the_assembly_mode(name):
+    """A plot's few frames give the same poses as a fine grid through the same times (the
+    continuation sub-steps; without them 7 frames of the rower jumped to another branch)."""
+    obj, res = _solved(name)
+    fine = np.linspace(0.0, obj.spline.t_f, 121)
+    coarse = fine[::20]
+    q_fine = _trajectory(obj, res.x, fine)[0]
+    q_coarse = _trajectory(obj, res.x, coarse)[0]
+    np.testing.assert_allclose(q_coarse, q_fine[::20], rtol=0, atol=1e-10)
