@@ -312,6 +312,11 @@ def load_problem(name_or_path: str | os.PathLike) -> Problem:
     return parse_problem(data, str(path), base=path.parent)
 
 
+# Largest start or end joint position accepted (rad or m): far beyond any joint, and small
+# enough that J cannot overflow (a fuzzed 7e78 degrees made it +inf).
+MAX_POSE = 1e3
+
+
 def _joint_vector(model: Model, names, table: dict, where: str, key: str, default, convert,
                   kind: str = "independent joint"):  # fmt: skip
     """Per-joint values from a name table, in model units; unknown names are errors."""
@@ -394,6 +399,14 @@ def build(problem: Problem, threads: int | None = None):
     kind = "independent joint"
     q0 = _joint_vector(model, names, problem.start, where, "start", None, _to_si)
     qf = _joint_vector(model, names, problem.end, where, "end", None, _to_si)
+    for label, pose in (("start", q0), ("end", qf)):
+        big = np.flatnonzero(np.abs(pose) > MAX_POSE)
+        if big.size:
+            j = big[0]
+            raise ProblemError(
+                f"{where}: key '{label}.{names[j]}': pose {pose[j]:.6g} (SI units) is beyond "
+                f"±{MAX_POSE:g} rad or m; expected a joint position"
+            )
     akind = "actuated joint" if loop is not None else kind
     w = _joint_vector(
         model, act_names, problem.weights, where, "cost.weights", 1.0, lambda t, v: v, akind
