@@ -397,8 +397,16 @@ def build(problem: Problem, threads: int | None = None):
     index = [model.joint_index(j) for j in names]
     act_names = [all_names[j] for j in actuated]
     kind = "independent joint"
-    q0 = _joint_vector(model, names, problem.start, where, "start", None, _to_si)
-    qf = _joint_vector(model, names, problem.end, where, "end", None, _to_si)
+    try:
+        q0 = _joint_vector(model, names, problem.start, where, "start", None, _to_si)
+        qf = _joint_vector(model, names, problem.end, where, "end", None, _to_si)
+    except ProblemError as e:
+        if loop is None or problem.independent:
+            raise
+        raise ProblemError(
+            f"{e}; the key 'independent' is not given, so the independent joints were chosen "
+            f"among the motors as {list(names)} (name them to choose)"
+        ) from None
     for label, pose in (("start", q0), ("end", qf)):
         big = np.flatnonzero(np.abs(pose) > MAX_POSE)
         if big.size:

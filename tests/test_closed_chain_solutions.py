@@ -186,3 +186,10 @@ def test_coarse_samples_stay_in_the_assembly_mode(name):
     q_fine = _trajectory(obj, res.x, fine)[0]
     q_coarse = _trajectory(obj, res.x, coarse)[0]
     np.testing.assert_allclose(q_coarse, q_fine[::20], rtol=0, atol=1e-10)
+
+
+def test_missing_start_of_an_auto_chosen_joint_names_the_chosen_set(tmp_path):
+    xml = fivebar_xml(0.6, 0.35, 0.7, 0.4, 0.65, 1.7, 1.2)
+    with pytest.raises(ProblemError, match=r"chosen among the motors as \[") as info:
+        closed_problem(tmp_path, xml, None, {"zz": 0.0}, {"zz": 0.0}, name="five")
+    assert "key 'start" in str(info.value)
