@@ -364,6 +364,22 @@ def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, mask
             row += 3
 
 
+@nb.njit(inline="always", **_opts)
+def _evaluate(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot, masks, rows,
+              dep, q, w, Tw, S, E, f, Tb, hall, Jall, h, Jw):  # fmt: skip
+    """At q with q[dep] = w: all rows (hall, Jall), and the selected h and J_w."""
+    r = rows.shape[0]
+    for i in range(r):
+        q[dep[i]] = w[i]
+    _pose_chain(parent, screw, home, q, Tw, S, E, f)
+    _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, masks, hall, Jall,
+                       Tb)  # fmt: skip
+    for i in range(r):
+        h[i] = hall[rows[i]]
+        for j in range(r):
+            Jw[i, j] = Jall[rows[i], dep[j]]
+
+
 @nb.njit(**_opts)
 def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot,
                     masks, nrow, rows, indep, dep, y, w0, sequential, y_start, max_step, tol,
@@ -415,18 +431,13 @@ def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, r
             if sequential and nsub > 1:  # predictor: J_w δw = −J_y δy at the last point
                 for i in range(d):
                     q[indep[i]] = ys[i] - (y[t, i] - y_prev[i]) / nsub
-                for i in range(r):
-                    q[dep[i]] = w[i]
-                _pose_chain(parent, screw, home, q, Tw, S, E, f)
-                _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot,
-                                   masks, hall, Jall, Tb)  # fmt: skip
+                _evaluate(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot,
+                          masks, rows, dep, q, w, Tw, S, E, f, Tb, hall, Jall, h, Jw)  # fmt: skip
                 for i in range(r):
                     acc = 0.0
                     for j in range(d):
                         acc += Jall[rows[i], indep[j]] * (y[t, j] - y_prev[j]) / nsub
                     Jy_dy[i] = -acc
-                    for j in range(r):
-                        Jw[i, j] = Jall[rows[i], dep[j]]
                 if abs(np.linalg.det(Jw)) > 1e-300:
                     w = w + np.linalg.solve(Jw, Jy_dy)
                 for i in range(d):
@@ -434,15 +445,8 @@ def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, r
             extra = 1
             ok = False
             for _ in range(max_iter):
-                for i in range(r):
-                    q[dep[i]] = w[i]
-                _pose_chain(parent, screw, home, q, Tw, S, E, f)
-                _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot,
-                                   masks, hall, Jall, Tb)  # fmt: skip
-                for i in range(r):
-                    h[i] = hall[rows[i]]
-                    for j in range(r):
-                        Jw[i, j] = Jall[rows[i], dep[j]]
+                _evaluate(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot,
+                          masks, rows, dep, q, w, Tw, S, E, f, Tb, hall, Jall, h, Jw)  # fmt: skip
                 nrm = np.sqrt(np.sum(h * h))
                 if not np.isfinite(nrm):
                     break

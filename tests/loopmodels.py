@@ -25,18 +25,23 @@ def _quat_y(angle):
     return f"{math.cos(angle / 2)!r} 0 {math.sin(angle / 2)!r} 0"
 
 
+def _meet(A, P, b, c):
+    """The point X of the x–z plane with |X − A| = b and |X − P| = c and the larger z
+    (relative to the line AP): where two links from A and P join."""
+    d = np.linalg.norm(P - A)
+    ex = (P - A) / d
+    ez = np.array([-ex[2], 0, ex[0]])
+    x = (d * d + b * b - c * c) / (2 * d)
+    z = math.sqrt(max(b * b - x * x, 0.0))
+    return A + x * ex + z * ez
+
+
 def fourbar_xml(g, a, b, c, theta, yaw=False, kind="connect"):
     """Ground g, crank a at the origin, coupler b, rocker c pivoting at (g, 0, 0); the
     crank starts at angle theta in the x–z plane, the elbow-up assembly."""
     A = np.array([a * math.cos(theta), 0, a * math.sin(theta)])
     P = np.array([g, 0, 0.0])
-    d = np.linalg.norm(P - A)
-    # intersection of |X − A| = b and |X − P| = c, the one with larger z
-    ex = (P - A) / d
-    ez = np.array([-ex[2], 0, ex[0]])
-    x = (d * d + b * b - c * c) / (2 * d)
-    z = math.sqrt(max(b * b - x * x, 0.0))
-    X = A + x * ex + z * ez
+    X = _meet(A, P, b, c)
     phi_coupler = math.atan2(X[2] - A[2], X[0] - A[0])
     phi_rocker = math.atan2(X[2] - P[2], X[0] - P[0])
     # MJCF hinge about −y: positive angle turns +x towards +z
@@ -81,12 +86,7 @@ def fivebar_xml(g, a1, b1, a2, b2, th1, th2, motors=("c1", "c2", "k1")):
     tips (the upper intersection); cranks at angles th1, th2 in the x–z plane."""
     A1 = np.array([a1 * math.cos(th1), 0, a1 * math.sin(th1)])
     A2 = np.array([g + a2 * math.cos(th2), 0, a2 * math.sin(th2)])
-    d = np.linalg.norm(A2 - A1)
-    ex = (A2 - A1) / d
-    ez = np.array([-ex[2], 0, ex[0]])
-    x = (d * d + b1 * b1 - b2 * b2) / (2 * d)
-    z = math.sqrt(max(b1 * b1 - x * x, 0.0))
-    X = A1 + x * ex + z * ez
+    X = _meet(A1, A2, b1, b2)
     p1 = math.atan2(X[2] - A1[2], X[0] - A1[0])
     p2 = math.atan2(X[2] - A2[2], X[0] - A2[0])
     act = "".join(f'<motor joint="{j}"/>' for j in motors)
