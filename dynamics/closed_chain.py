@@ -71,12 +71,12 @@ class ClosedChainTorques:
         """q (Ns, n) with the loops closed at every sample, in the reference assembly mode,
         and the loop Jacobian J (Ns, r, n) there.
 
-        The assembly mode is the one reached by continuation in time (each sample
-        warm-started from the previous one), the first sample from :attr:`start` (the
-        dependent joints at the start pose, set by ``models.problem.build``; default the
-        reference pose's).  Always the same start, so u is a function of y alone (the
-        runs are reproducible).  Raises LoopClosureError where Newton fails or J_w
-        becomes singular.
+        The assembly mode is the one reached by continuation in time
+        (:meth:`LoopClosure.solve`: sub-steps of at most MAX_CONTINUATION_STEP, each from
+        the first-order prediction) from :attr:`start`, the closed (y, w) at the start pose
+        set by ``models.problem.build`` (default the reference pose).  Always the same
+        start, so u is a function of y alone and runs are reproducible.  Raises
+        LoopClosureError where Newton fails or J_w becomes singular.
         """
         q, J = self.loop.solve(y, start=self.start, return_jacobian=True, fast=self.fast)
         self.loop.check_conditioning(q, J[:, :, self.loop.dependent])
