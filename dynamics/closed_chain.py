@@ -46,18 +46,29 @@ class ClosedChainTorques:
         weights: (na,) Ŵ of the split (the cost's weights).
         tau_ext: (n,) constant external joint torques, or None.
         fast: compiled loop kernels; False runs the numpy reference path throughout.
+        ranges: optional (joints, lo, hi) of dependent joints kept in [lo, hi] softly: each
+            adds an output q_j − (lo + hi)/2 after the torques, which the cost penalises
+            beyond (hi − lo)/2 (control-point bounds cannot reach dependent joints).
     Attributes:
-        n_in: d; n_out: na.
+        n_in: d; n_out: na + number of softly ranged joints; n_torques: na.
     """
 
     def __init__(self, model: Model, loop: LoopClosure, actuated, weights, tau_ext=None,
-                 threads: int | None = None, fast: bool = True):  # fmt: skip
+                 threads: int | None = None, fast: bool = True, ranges=None):  # fmt: skip
         self.model, self.loop = model, loop
         self.actuated = np.asarray(actuated, dtype=np.int64)
         self.weights = np.asarray(weights, dtype=float)
         self.tau_ext = None if tau_ext is None else np.asarray(tau_ext, dtype=float)
         self.threads = threads
-        self.n_in, self.n_out = loop.independent.size, self.actuated.size
+        # soft ranges of dependent joints: extra outputs v = q_j − mid_j after u
+        idx, lo, hi = ranges if ranges is not None else ([], [], [])
+        self.ranged = np.asarray(idx, dtype=np.int64)
+        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        self.range_mid, self.range_half = (lo + hi) / 2, (hi - lo) / 2
+        if np.isin(self.ranged, loop.independent).any():
+            raise ValueError("soft ranges are for dependent joints; bound independent ones")
+        self.n_torques = self.actuated.size
+        self.n_in, self.n_out = loop.independent.size, self.actuated.size + self.ranged.size
         self.fast = fast
         loop.compiled().threads = threads
         self.derivs = LoopDerivatives(loop, fast=fast)
@@ -108,11 +119,29 @@ class ClosedChainTorques:
 
     # -- the stage --------------------------------------------------------------------
 
-    def value(self, y, yd, ydd) -> np.ndarray:
-        """u (Ns, na)."""
+    def torques(self, y, yd, ydd) -> np.ndarray:
+        """The actuated torques u (Ns, na) alone."""
         q, qd, qdd, G, _ = self.states(y, yd, ydd)
         tau_r = fast.inverse_dynamics(self.model, q, qd, qdd, self.tau_ext, self.threads)
         return Split(G, tau_r, self.actuated, self.weights).u
+
+    def _with_ranges(self, u, q):
+        """[u, q_ranged − mid] (Ns, n_out): the soft ranges' outputs after the torques."""
+        if not self.ranged.size:
+            return u
+        return np.concatenate([u, q[:, self.ranged] - self.range_mid], axis=1)
+
+    def value(self, y, yd, ydd) -> np.ndarray:
+        """The outputs (Ns, n_out): u, then q_j − mid_j of every softly ranged joint."""
+        return self._with_ranges(self.torques(y, yd, ydd), self.states(y, yd, ydd)[0])
+
+    def _range_jacobian(self, du, G):
+        """Append ∂(q_j − mid_j)/∂z = [G_j, 0, 0] to du (Ns, na, 3d)."""
+        if not self.ranged.size:
+            return du
+        dv = np.zeros((du.shape[0], self.ranged.size, du.shape[2]))
+        dv[:, :, : self.n_in] = G[:, self.ranged]
+        return np.concatenate([du, dv], axis=1)
 
     def _tangents(self, y, yd, ydd, level):
         """The loop map's Jacobian X_z (Ns, 3n, 3d), ∂G/∂z (Ns, 3d, n, d) and derivatives."""
@@ -142,12 +171,13 @@ class ClosedChainTorques:
         tau_r, dtau, _ = fast._run(self.model, q, qd, qdd, None, 1, self.threads, self.tau_ext)
         split = Split(G, tau_r, self.actuated, self.weights)
         du, _ = split.variations(dG, np.swapaxes(dtau @ X, 1, 2))
-        return split.u, np.swapaxes(du, 1, 2)
+        return self._with_ranges(split.u, q), self._range_jacobian(np.swapaxes(du, 1, 2), G)
 
     def second(self, y, yd, ydd, lam):
-        """u, ∂u/∂z and Σ_k λ_k ∂²u_k/∂z² (Ns, 3d, 3d), for weights λ (Ns, na)."""
+        """Outputs, their Jacobian and Σ_k λ_k ∂²out_k/∂z² (Ns, 3d, 3d), λ (Ns, n_out)."""
         (q, qd, qdd, G), X, dG, (D2, D3, D4vv) = self._tangents(y, yd, ydd, 2)
         n, d = self.model.n, self.n_in
+        lam, lam_v = lam[:, : self.n_torques], lam[:, self.n_torques :]
         tau_r = fast.inverse_dynamics(self.model, q, qd, qdd, self.tau_ext, self.threads)
         split = Split(G, tau_r, self.actuated, self.weights)
         nu, dsdG, adj = split.adjoint(lam)
@@ -170,10 +200,13 @@ class ClosedChainTorques:
         )
         y_yd = np.einsum("tn,tnab->tab", mqd, D2) + 2 * np.einsum("tn,tnab->tab", mqdd, D3v)
         y_ydd = np.einsum("tn,tnab->tab", mqdd, D2)
+        if self.ranged.size:  # Σ λ_j ∂²q_j/∂y² of the soft ranges
+            yy = yy + np.einsum("tj,tjab->tab", lam_v, D2[:, self.ranged])
         H[:, :d, :d] += yy
         H[:, :d, d : 2 * d] += y_yd
         H[:, d : 2 * d, :d] += np.swapaxes(y_yd, 1, 2)
         H[:, :d, 2 * d :] += y_ydd
         H[:, 2 * d :, :d] += np.swapaxes(y_ydd, 1, 2)
         H[:, d : 2 * d, d : 2 * d] += 2 * y_ydd
-        return split.u, np.swapaxes(du, 1, 2), H
+        return (self._with_ranges(split.u, q), self._range_jacobian(np.swapaxes(du, 1, 2), G),
+                H)  # fmt: skip

@@ -80,14 +80,14 @@ class TorqueCost:
     piecewise-constant second derivative.  With ū = ∞ it vanishes.
 
     Attributes:
-        weights: (nu,) w_k > 0.
+        weights: (nu,) w_k ≥ 0 (0 for an output that is only range-penalised).
         limits: (nu,) ū_k > 0, ∞ for none.
-        limit_weight: μ, in the cost's units per (N·m)².
+        limit_weight: μ, scalar or (nu,), in the cost's units per output unit squared.
     """
 
     weights: np.ndarray
     limits: np.ndarray
-    limit_weight: float = DEFAULT_LIMIT_WEIGHT
+    limit_weight: float | np.ndarray = DEFAULT_LIMIT_WEIGHT
 
     @property
     def quadratic(self) -> bool:
@@ -98,7 +98,7 @@ class TorqueCost:
         if self.quadratic:
             return (self.weights * u**2).sum(-1)
         over = np.maximum(np.abs(u) - self.limits, 0.0)
-        return (self.weights * u**2).sum(-1) + self.limit_weight * (over**2).sum(-1)
+        return (self.weights * u**2 + self.limit_weight * over**2).sum(-1)
 
     def derivatives(self, u):
         """(ℓ (Ns,), ∂ℓ/∂u (Ns, nu), diagonal of ∂²ℓ/∂u² (Ns, nu))."""
@@ -106,7 +106,7 @@ class TorqueCost:
             wu = self.weights * u
             return (wu * u).sum(-1), 2 * wu, np.broadcast_to(2 * self.weights, u.shape)
         over = np.maximum(np.abs(u) - self.limits, 0.0)
-        val = (self.weights * u**2).sum(-1) + self.limit_weight * (over**2).sum(-1)
+        val = (self.weights * u**2 + self.limit_weight * over**2).sum(-1)
         lam = 2 * self.weights * u + 2 * self.limit_weight * over * np.sign(u)
         curv = 2 * self.weights + 2 * self.limit_weight * (over > 0)
         return val, lam, curv
@@ -247,8 +247,8 @@ class TrajectoryObjective:
         return tuple(self.spline.basis(t, nu) @ C for nu in range(3))
 
     def torques(self, x, t) -> np.ndarray:
-        """Actuated torques u at times t, (T, nu)."""
-        return self.stage.value(*self.trajectory(x, t))
+        """Actuated torques u at times t, (T, nu) (a stage's other outputs left out)."""
+        return getattr(self.stage, "torques", self.stage.value)(*self.trajectory(x, t))
 
     # -- objective ----------------------------------------------------------------------
 

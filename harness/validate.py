@@ -299,7 +299,7 @@ def _closed_chain_cost(obj, x, nodes, weights, ext) -> float:
     m, d = _dense_model(obj)
     q, qd, qdd = _plan(obj, x, nodes)
     gears = np.array([a.gear for a in obj.model.actuators])
-    winv = 1.0 / obj.cost.weights
+    winv = 1.0 / obj.cost.weights[: obj.stage.n_torques]
     total = 0.0
     for s in range(q.shape[0]):
         J, B, rne, passive = _equality_terms(m, d, q[s], qd[s], qdd[s])
@@ -309,6 +309,8 @@ def _closed_chain_cost(obj, x, nodes, weights, ext) -> float:
         A = N.T @ (B / gears[:, None]).T  # (dof, na)
         b = N.T @ (rne - passive - ext)
         u = winv * (A.T @ np.linalg.solve((A * winv) @ A.T, b))
+        if obj.stage.ranged.size:  # the soft ranges' outputs, from the same poses
+            u = np.concatenate([u, q[s, obj.stage.ranged] - obj.stage.range_mid])
         total += weights[s] * float(obj.cost.value(u[None])[0])
     return total
 

@@ -32,13 +32,16 @@ file format, with every key (optional ones marked):
     weights = { elbow = 2.0 }     # w_k of ∫ Σ w_k τ_k² dt, default 1
     torque_limits = { elbow = 50.0 }  # soft limits, N·m or N
     limit_weight = 100.0          # μ of the soft-limit penalty
+    range_weight = 1e6            # closed chains: μ of the dependent joints' soft ranges
 
     [terminal]                    # optional penalty Φ (eq. 2) instead of a fixed end:
     position_weight = 1e4         # ρ_q of Σ ρ_q (q(t_f) − q_f)², per rad² or m²
     velocity_weight = 1e2         # ρ_v of Σ ρ_v q̇(t_f)²
 
     [bounds]                      # optional control-point bounds [lo, hi],
-    shoulder = [-180.0, 180.0]    # degrees or metres; default: MJCF ranges
+    shoulder = [-180.0, 180.0]    # degrees or metres; default: MJCF ranges.  Closed
+                                  # chains: a dependent joint named here (or with an
+                                  # MJCF range) is kept in range by a soft penalty
 
     [external_torques]            # optional constant joint torques, N·m or N
     elbow = 0.0
@@ -72,10 +75,14 @@ _TOP = {
     "name", "mjcf", "t_f", "start", "end", "spline", "quadrature", "cost", "bounds",
     "external_torques", "initial_guess", "terminal", "independent", "keyframe",
 }  # fmt: skip
+# μ of a closed chain's dependent-joint soft ranges, (N·m)² per rad² (or m²): 0.01 rad
+# outside a range for 0.1 s then costs 10, against J of 10² (closed_chain) to 10⁴ (rower).
+DEFAULT_RANGE_WEIGHT = 1e6
+
 _SECTIONS = {
     "spline": {"control_points", "degree", "fix_acceleration"},
     "quadrature": {"points_per_span"},
-    "cost": {"weights", "torque_limits", "limit_weight"},
+    "cost": {"weights", "torque_limits", "limit_weight", "range_weight"},
     "terminal": {"position_weight", "velocity_weight"},
 }
 
@@ -94,6 +101,8 @@ class Problem:
         points_per_span: Gauss–Legendre nodes per knot span.
         weights, torque_limits: joint name -> w_k, soft limit.
         limit_weight: μ of the soft-limit penalty.
+        range_weight: μ of the soft ranges of a closed chain's dependent joints, per rad²
+            or m² per second (default 1e6).
         bounds: joint name -> (lo, hi) control-point bounds.
         external_torques: joint name -> constant torque.
         initial_guess: joint name -> free control points.
@@ -115,6 +124,7 @@ class Problem:
     weights: dict[str, float] = field(default_factory=dict)
     torque_limits: dict[str, float] = field(default_factory=dict)
     limit_weight: float = 100.0
+    range_weight: float = DEFAULT_RANGE_WEIGHT
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     external_torques: dict[str, float] = field(default_factory=dict)
     initial_guess: dict[str, list[float]] = field(default_factory=dict)
@@ -283,6 +293,10 @@ def parse_problem(data: dict[str, Any], where: str, base: Path | None = None) ->
         ),
         weights=jt("cost.weights", cost.get("weights", {})),
         torque_limits=jt("cost.torque_limits", cost.get("torque_limits", {})),
+        range_weight=float(
+            num("cost.range_weight", cost.get("range_weight", DEFAULT_RANGE_WEIGHT),
+                positive=True)
+        ),
         limit_weight=float(
             num("cost.limit_weight", cost.get("limit_weight", 100.0), positive=True)
         ),
@@ -348,9 +362,10 @@ def build(problem: Problem, threads: int | None = None):
     ``connect``/``weld``) splines its independent joints, named by the problem or, when
     not, chosen among the actuated joints as the DOF-sized set with the best-conditioned
     J_w at the reference pose (the keyframe, or qpos0); its torques are those of the
-    actuators (exactly or redundantly actuated).  Passive joints with an MJCF range are
-    refused: control-point bounds cannot reach them and a soft penalty would change the
-    problem without saying so.
+    actuators (exactly or redundantly actuated).  Dependent joints with an MJCF range, or
+    named in [bounds], are kept in range by a soft penalty μ Σ max(0, |q − mid| − half)²
+    in the cost (μ = ``[cost] range_weight``), since control-point bounds cannot reach
+    them; the split still minimises only the weighted torques.
 
     Returns:
         A :class:`dynamics.objective.TrajectoryObjective` with the loaded ``model``,
@@ -433,11 +448,14 @@ def build(problem: Problem, threads: int | None = None):
     )  # fmt: skip
     lo = np.where(model.limited, model.range[:, 0], -np.inf)[index]
     hi = np.where(model.limited, model.range[:, 1], np.inf)[index]
+    dependent = [] if loop is None else [all_names[j] for j in loop.dependent]
     for name, (a, b) in problem.bounds.items():
+        if name in dependent:
+            continue  # a soft range (_soft_ranges)
         if name not in names:
             raise ProblemError(
-                f"{where}: key 'bounds.{name}': no such independent joint; "
-                f"expected one of {list(names)}"
+                f"{where}: key 'bounds.{name}': no such joint; expected one of "
+                f"{list(names) + dependent}"
             )
         j = names.index(name)
         t = model.joint_types[model.joint_index(name)]
@@ -482,8 +500,18 @@ def build(problem: Problem, threads: int | None = None):
         from dynamics.closed_chain import ClosedChainTorques
 
         start = _check_closes(loop, q0, qf, where)
-        stage = ClosedChainTorques(model, loop, actuated, w, tau_ext, threads=threads)
+        ranges = _soft_ranges(problem, model, loop, where)
+        stage = ClosedChainTorques(model, loop, actuated, w, tau_ext, threads=threads,
+                                   ranges=ranges)  # fmt: skip
         stage.start = start
+        if ranges is not None:  # outputs after u: range-penalised only (weight 0)
+            nr = len(ranges[0])
+            half = (np.asarray(ranges[2]) - np.asarray(ranges[1])) / 2
+            cost = TorqueCost(
+                np.concatenate([w, np.zeros(nr)]), np.concatenate([lim, half]),
+                np.concatenate([np.full(w.size, problem.limit_weight),
+                                np.full(nr, problem.range_weight)]),
+            )  # fmt: skip
     try:
         obj = TrajectoryObjective(
             stage, spline, quad, q0, qf, cost,
@@ -535,14 +563,31 @@ def _closed_chain(problem: Problem, model: Model, where: str):
             f"{where}: model {problem.mjcf} has {loop.dof} DOF but only {len(actuated)} "
             "actuators: an underactuated chain cannot follow an arbitrary spline"
         )
-    ranged = [names[j] for j in loop.dependent if model.limited[j]]
-    if ranged:
-        raise ProblemError(
-            f"{where}: the dependent joints {ranged} of {problem.mjcf} have MJCF ranges, "
-            "which control-point bounds cannot enforce; remove the ranges (this version "
-            "does not penalise dependent-joint limits)"
-        )
     return loop
+
+
+def _soft_ranges(problem: Problem, model: Model, loop, where: str):
+    """(joints, lo, hi) of the dependent joints kept in range softly: their MJCF ranges,
+    overridden by [bounds] entries naming them; None if there are none."""
+    ranges = {}
+    for j in loop.dependent:
+        if model.limited[j]:
+            ranges[int(j)] = (float(model.range[j, 0]), float(model.range[j, 1]))
+    for name, (a, b) in problem.bounds.items():
+        j = model.joint_index(name) if name in model.joint_names else -1
+        if j in set(loop.dependent.tolist()):
+            t = model.joint_types[j]
+            ranges[j] = (float(_to_si(t, a)), float(_to_si(t, b)))
+    if not ranges:
+        return None
+    for j, (a, b) in ranges.items():
+        if not a < b:
+            raise ProblemError(
+                f"{where}: key 'bounds.{model.joint_names[j]}': range [{a:.6g}, {b:.6g}] "
+                "(SI units); expected lo < hi"
+            )
+    idx = sorted(ranges)
+    return idx, [ranges[j][0] for j in idx], [ranges[j][1] for j in idx]
 
 
 def _check_closes(loop, q0, qf, where: str) -> np.ndarray:

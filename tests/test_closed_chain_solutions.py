@@ -33,7 +33,7 @@ def _trajectory(obj, x, t):
     """q, q̇, q̈ of every joint and u at times t."""
     y, yd, ydd = obj.trajectory(x, t)
     q, qd, qdd, _, _ = obj.stage.states(y, yd, ydd)
-    return q, qd, qdd, obj.stage.value(y, yd, ydd)
+    return q, qd, qdd, obj.torques(x, t)
 
 
 def _ext(obj):
@@ -146,12 +146,46 @@ def test_unactuated_independent_joint_is_refused(tmp_path):
                          end={"rocker": 5.0})  # fmt: skip
 
 
-def test_passive_joint_with_a_range_is_refused(tmp_path):
+def test_dependent_joint_ranges_are_soft_penalties(tmp_path):
+    """An MJCF range on a dependent joint, or a [bounds] entry naming one, becomes a soft
+    range: an extra output q − mid after the torques, penalised beyond the half-width, with
+    exact derivatives; the optimum then respects the range to the penalty's accuracy."""
+    from test_objective import _check_derivatives
+
     xml = fourbar_xml(1.0, 0.2, 1.0, 0.8, 0.7).replace(
         '<joint name="elbow" axis="0 -1 0"/>', '<joint name="elbow" axis="0 -1 0" range="-3 3"/>'
     )
-    with pytest.raises(ProblemError, match=r"dependent joints \['elbow'\].*MJCF ranges"):
-        _fourbar_problem(tmp_path, xml=xml)
+    obj = _fourbar_problem(tmp_path, xml=xml, end={"crank": 60.0},
+                           bounds={"rocker": [-2.0, 2.0]})  # fmt: skip
+    stage = obj.stage
+    assert stage.n_out == stage.n_torques + 2
+    names = [obj.model.joint_names[j] for j in stage.ranged]
+    assert names == ["elbow", "rocker"]
+    np.testing.assert_allclose(np.rad2deg(stage.range_half), [3.0, 2.0])
+    y, yd, ydd = obj.states(obj.x0)
+    q = stage.states(y, yd, ydd)[0]
+    assert obj.torques(obj.x0, obj.quad.t).shape[1] == stage.n_torques
+    # the free motion leaves the rocker's narrow range somewhere: the penalty is active
+    assert np.abs(q[:, stage.ranged[1]] - stage.range_mid[1]).max() > stage.range_half[1]
+    rng = np.random.default_rng(8)
+    _check_derivatives(obj, obj.x0 + 0.02 * rng.standard_normal(obj.n))
+    # a 1-DOF chain's dependent joints follow the crank, so the end pose forces them out
+    # of these narrow ranges; the penalty can only shorten the excursion, and it does
+    def excursion(weight):
+        o = _fourbar_problem(tmp_path, xml=xml, end={"crank": 60.0}, name=f"w{weight:g}",
+                             bounds={"rocker": [-2.0, 2.0]}, cost={"range_weight": weight})
+        r = minimize(o, method="newton")
+        assert r.success
+        q = _trajectory(o, r.x, np.linspace(0, 1, 101))[0]
+        return np.maximum(np.abs(q[:, stage.ranged] - stage.range_mid) - stage.range_half,
+                          0.0).sum()  # fmt: skip
+
+    assert excursion(1e6) < excursion(1e-6)
+
+
+def test_bounds_naming_no_joint_are_refused(tmp_path):
+    with pytest.raises(ProblemError, match=r"key 'bounds.nope': no such joint"):
+        _fourbar_problem(tmp_path, bounds={"nope": [0.0, 1.0]})
 
 
 def test_independent_set_is_chosen_among_the_motors_when_not_named(tmp_path):
@@ -193,3 +227,27 @@ def test_missing_start_of_an_auto_chosen_joint_names_the_chosen_set(tmp_path):
     with pytest.raises(ProblemError, match=r"chosen among the motors as \[") as info:
         closed_problem(tmp_path, xml, None, {"zz": 0.0}, {"zz": 0.0}, name="five")
     assert "key 'start" in str(info.value)
+
+
+def test_rower_with_ranges_converges_inside_its_ranges_and_is_consistent():
+    """rower_ranges: control-point bounds on the independent joints, soft ranges on the
+    dependent ones; exact derivatives, Newton = BFGS, MuJoCo-consistent torques."""
+    from test_objective import _check_derivatives
+
+    obj = build(load_problem("rower_ranges"))
+    assert [obj.model.joint_names[j] for j in obj.stage.ranged] == [
+        "seat", "pelvis_tilt", "ankle", "wrist"
+    ]  # fmt: skip
+    rng = np.random.default_rng(9)
+    _check_derivatives(obj, obj.x0 + 0.02 * rng.standard_normal(obj.n))
+    newton = minimize(obj, method="newton")
+    bfgs = minimize(obj, method="bfgs", max_iter=1000)
+    assert newton.success and bfgs.success
+    assert abs(bfgs.fun - newton.fun) <= 1e-5 * newton.fun
+    q, qd, qdd, u = _trajectory(obj, newton.x, obj.quad.t)
+    assert np.abs(obj.loop.residual(q)).max() <= 1e-10
+    over = np.abs(q[:, obj.stage.ranged] - obj.stage.range_mid) - obj.stage.range_half
+    # soft: the ankle exceeds its 40° by 1.2°, pelvis_tilt by 0.4°, wrist by 0.3° (measured)
+    assert over.max() < np.deg2rad(2.0)
+    check_forces(obj.model, q, qd, qdd, _ext(obj), u, obj.stage.actuated,
+                 obj.cost.weights[: obj.stage.n_torques], exact=False)  # fmt: skip
