@@ -252,11 +252,16 @@ class TrajectoryObjective:
 
     # -- objective ----------------------------------------------------------------------
 
+    # the last loop-closure failure met (a reason for a run that ends non-finite)
+    infeasible: str = ""
+
     def fun(self, x) -> float:
-        """J(x); +inf where a loop closure fails (the line search then backtracks)."""
+        """J(x); +inf where a loop closure fails (the line search then backtracks; the
+        failure's message is kept in :attr:`infeasible`)."""
         try:
             u = self.stage.value(*self.states(x))
-        except LoopClosureError:
+        except LoopClosureError as e:
+            self.infeasible = str(e)
             return np.inf
         return float(self.quad.w @ self.cost.value(u)) + self.terminal_penalty(x)[0]
 
@@ -281,7 +286,8 @@ class TrajectoryObjective:
         """(J, ∇J)."""
         try:
             u, du = self.stage.jacobian(*self.states(x))
-        except LoopClosureError:
+        except LoopClosureError as e:
+            self.infeasible = str(e)
             return np.inf, np.full(self.n, np.nan)
         val, lam, _ = self.cost.derivatives(u)
         phi, dphi = self.terminal_penalty(x)
@@ -306,7 +312,8 @@ class TrajectoryObjective:
             else:
                 val, lam, curv = self.cost.derivatives(self.stage.value(*z))
                 u, du, Hc = self.stage.second(*z, lam)
-        except LoopClosureError:
+        except LoopClosureError as e:
+            self.infeasible = str(e)
             nan = np.full(self.n, np.nan)
             return np.inf, nan, BandedHessian(np.full((self.bandwidth + 1, self.n), np.nan))
         Ju = du @ self._Z  # (Ns, nu, L)

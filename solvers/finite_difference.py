@@ -146,6 +146,11 @@ class FiniteDifferenceObjective:
         self.bandwidth = problem.bandwidth if hessian == "grouped" else None
         self.fun_calls = 0
 
+    @property
+    def infeasible(self) -> str:
+        """The wrapped objective's reason for its last +∞, if it gives one."""
+        return str(getattr(self.problem, "infeasible", "") or "")
+
     def fun(self, x: np.ndarray) -> float:
         """f(x), counted."""
         self.fun_calls += 1

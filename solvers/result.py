@@ -80,7 +80,9 @@ class Result:
         method: Name of the method that produced the result.
         derivative_check: Relative derivative errors at x0 when ``check_derivatives`` was
             requested, else None.
-        message: ``status.message`` (set automatically).
+        detail: why, when the objective can say: for ``NON_FINITE`` (or f = +∞), the
+            last loop-closure failure the objective met.
+        message: ``status.message``, then ``detail`` (set automatically).
         success: True only for ``Status.CONVERGED`` (set automatically).
     """
 
@@ -102,10 +104,12 @@ class Result:
     time_to_best: float
     method: str = ""
     derivative_check: DerivativeCheck | None = None
+    detail: str = ""
     message: str = dataclasses.field(init=False)
     success: bool = dataclasses.field(init=False)
 
     def __post_init__(self) -> None:
         # Derived, so that they can never disagree with ``status``.
-        object.__setattr__(self, "message", self.status.message)
+        text = self.status.message + (f": {self.detail}" if self.detail else "")
+        object.__setattr__(self, "message", text)
         object.__setattr__(self, "success", self.status is Status.CONVERGED)

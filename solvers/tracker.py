@@ -215,6 +215,12 @@ class Tracker:
             return Status.BUDGET_EXHAUSTED
         return None
 
+    def _detail(self, status: Status, f: float) -> str:
+        """The objective's own reason for a non-finite end, if it gives one."""
+        if status is Status.NON_FINITE or not math.isfinite(f):
+            return str(getattr(self.problem, "infeasible", "") or "")
+        return ""
+
     def finish(self, x: np.ndarray, f: float, g: np.ndarray, status: Status) -> Result:
         """Build the result (and print the summary line)."""
         at_lower, at_upper = self.box.at_bounds(x)
@@ -238,6 +244,7 @@ class Tracker:
             best_fun=self.best_fun,
             time_to_best=self.time_to_best,
             method=self.method,
+            detail=self._detail(status, f),
         )
         if self.output is not None:
             print(

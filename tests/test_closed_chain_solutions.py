@@ -251,3 +251,14 @@ def test_rower_with_ranges_converges_inside_its_ranges_and_is_consistent():
     assert over.max() < np.deg2rad(2.0)
     check_forces(obj.model, q, qd, qdd, _ext(obj), u, obj.stage.actuated,
                  obj.cost.weights[: obj.stage.n_torques], exact=False)  # fmt: skip
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    """J, ∇J and ∇²J of the rower bit for bit with one thread and with numba's default
+    (the Taylor kernel splits samples across threads; each sample is computed alone)."""
+    one = build(load_problem("rower"), threads=1)
+    many = build(load_problem("rower"))
+    x = one.x0 + 0.01 * np.sin(np.arange(one.n))
+    f1, g1, H1 = one.hess(x)
+    f2, g2, H2 = many.hess(x)
+    assert f1 == f2 and np.array_equal(g1, g2) and np.array_equal(H1.ab, H2.ab)
