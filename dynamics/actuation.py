@@ -37,12 +37,7 @@ def distribute(G, tau_r, actuated, weights) -> np.ndarray:
     Returns:
         u (T, na).
     """
-    Ga = G[:, actuated]  # (T, na, d)
-    tau_e = np.einsum("tnd,tn->td", G, tau_r)
-    winv = 1.0 / np.asarray(weights, dtype=float)
-    A = np.einsum("tad,a,tae->tde", Ga, winv, Ga)  # G_aᵀ Ŵ⁻¹ G_a
-    c = np.linalg.solve(A, tau_e[..., None])[..., 0]
-    return winv * np.einsum("tad,td->ta", Ga, c)
+    return Split(G, tau_r, actuated, weights).u
 
 
 class Split:
@@ -60,13 +55,14 @@ class Split:
         self.G, self.tau_r, self.actuated = G, tau_r, np.asarray(actuated)
         self.winv = 1.0 / np.asarray(weights, dtype=float)
         self.M = G[:, self.actuated]
+        self.WM = self.winv[:, None] * self.M  # Ŵ⁻¹M (T, na, d)
         self.tau_e = np.einsum("tnd,tn->td", G, tau_r)
         self.phi_inv = np.linalg.inv(np.einsum("tad,a,tae->tde", self.M, self.winv, self.M))
         self.b = np.einsum("tde,te->td", self.phi_inv, self.tau_e)
         self.u = self.winv * np.einsum("tad,td->ta", self.M, self.b)
 
     def variations(self, dG, dtau):
-        """First variations along K tangents (dG, dτ_r): du and the pieces for :meth:`hvp`.
+        """First variations along K tangents (dG, dτ_r): du and the pieces for :meth:`second`.
 
         Args:
             dG: (T, K, n, d); dtau: (T, K, n).
@@ -75,8 +71,7 @@ class Split:
         """
         dM = dG[:, :, self.actuated]
         dte = np.einsum("tknd,tn->tkd", dG, self.tau_r) + np.einsum("tnd,tkn->tkd", self.G, dtau)
-        WM = self.winv[:, None] * self.M  # Ŵ⁻¹M (T, na, d)
-        dphi = np.einsum("tkad,tae->tkde", dM, WM)
+        dphi = np.einsum("tkad,tae->tkde", dM, self.WM)
         dphi = dphi + np.swapaxes(dphi, -1, -2)
         db = np.einsum(
             "tde,tke->tkd", self.phi_inv, dte - np.einsum("tkde,te->tkd", dphi, self.b)
@@ -103,13 +98,12 @@ class Split:
         """Σ_k λ_k d²u_k over every pair of the tangents of ``state``, (T, K, K)."""
         dG, dtau, dM, dte, dphi, db, du = state
         a, c, r = adj
-        WM = self.winv[:, None] * self.M
         dc = np.einsum(
             "tde,tke->tkd",
             self.phi_inv,
             np.einsum("tkad,ta->tkd", dM, a) - np.einsum("tkde,te->tkd", dphi, c),
         )
-        dr = self.winv * np.einsum("tkad,td->tka", dM, c) + np.einsum("tad,tkd->tka", WM, dc)
+        dr = self.winv * np.einsum("tkad,td->tka", dM, c) + np.einsum("tad,tkd->tka", self.WM, dc)
         Mb = np.einsum("tiad,td->tia", dM, self.b)
         Mc = np.einsum("tiad,td->tia", dM, c)
         H = -np.einsum("tja,tia->tij", dr, Mb) - np.einsum("tja,tia->tij", du, Mc)

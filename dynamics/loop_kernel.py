@@ -285,6 +285,22 @@ def _pose_chain(parent, screw, home, q, Tw, S, E, f):
         S[k, 5] = vs2 + px * ws1 - py * ws0
 
 
+@nb.njit(inline="always", **_opts)
+def _anchor(Tw, eq_frames, offsets, locals_, e, side, Tb, p):
+    """Loop e's body ``side`` (0: body1, 1: body2): its pose Tb (4, 4) and the world
+    position p (3,) of its anchor (body1: the anchor or the weld target; body2: anchor2)."""
+    fr = eq_frames[e, side]
+    if fr < 0:
+        Tb[:, :] = offsets[e, side]
+    else:
+        _mul44(Tw[fr], offsets[e, side], Tb)
+    for a in range(3):
+        acc = Tb[a, 3]
+        for b in range(3):
+            acc += Tb[a, b] * locals_[e, side, b]
+        p[a] = acc
+
+
 @nb.njit(**_opts)
 def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, masks, hall, Jall,
                        Tb):  # fmt: skip
@@ -300,18 +316,8 @@ def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, mask
     u = np.empty(3)
     row = 0
     for e in range(eq_kind.shape[0]):
-        for side in range(2):
-            fr = eq_frames[e, side]
-            if fr < 0:
-                Tb[side] = offsets[e, side]
-            else:
-                _mul44(Tw[fr], offsets[e, side], Tb[side])
-        for a in range(3):
-            a1[a] = Tb[0, a, 3]
-            a2[a] = Tb[1, a, 3]
-            for b in range(3):
-                a1[a] += Tb[0, a, b] * locals_[e, 0, b]
-                a2[a] += Tb[1, a, b] * locals_[e, 1, b]
+        _anchor(Tw, eq_frames, offsets, locals_, e, 0, Tb[0], a1)
+        _anchor(Tw, eq_frames, offsets, locals_, e, 1, Tb[1], a2)
         for a in range(3):
             dl[a] = a2[a] - a1[a]
         for a in range(3):  # R₁ᵀ Δ
@@ -488,17 +494,8 @@ def _zero_order(parent, screw, home, eq_frames, offsets, locals_, q, S, P0, R0):
         _pose_chain(parent, screw, home, q[t], Tw, S[t], E, f)
         for e in range(eq_frames.shape[0]):
             for side in range(2):
-                fr = eq_frames[e, side]
-                if fr < 0:
-                    Tb[:, :] = offsets[e, side]
-                else:
-                    _mul44(Tw[fr], offsets[e, side], Tb)
-                for a in range(3):
-                    acc = Tb[a, 3]
-                    for b in range(3):
-                        acc += Tb[a, b] * locals_[e, side, b]
-                        R0[t, e, side, a, b] = Tb[a, b]
-                    P0[t, e, side, a] = acc
+                _anchor(Tw, eq_frames, offsets, locals_, e, side, Tb, P0[t, e, side])
+                R0[t, e, side] = Tb[:3, :3]
 
 
 class CompiledLoops:

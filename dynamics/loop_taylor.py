@@ -169,14 +169,7 @@ class LoopDerivatives:
 
     def first(self, q, J=None):
         """G (T, n, d) and J_w⁻¹ (T, r, r) at closed poses q (J (T, r, n) if known)."""
-        loop = self.loop
-        J = loop.jacobian(q) if J is None else J
-        Jw_inv = np.linalg.inv(J[:, :, loop.dependent])
-        T, d = q.shape[0], self.d
-        G = np.zeros((T, loop.model.n, d))
-        G[:, loop.independent] = np.eye(d)
-        G[:, loop.dependent] = -Jw_inv @ J[:, :, loop.independent]
-        return G, Jw_inv
+        return self.loop.velocity_map(q, J)
 
     def derivatives(self, q, yd, G, Jw_inv, level: int):
         """Derivatives of q(y) for the Jacobian (level 1) or the Hessian (level 2).

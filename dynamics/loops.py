@@ -429,14 +429,20 @@ class LoopClosure:
             )
         return smin
 
+    def velocity_map(self, q, J=None):
+        """G = [I; −J_w⁻¹ J_y] (T, n, d), so that q̇ = G ẏ, and J_w⁻¹ (T, r, r), at closed
+        poses q (J (T, r, n) if already known)."""
+        J = self.jacobian(q) if J is None else J
+        Jw_inv = np.linalg.inv(J[:, :, self.dependent])
+        d = self.independent.size
+        G = np.zeros((q.shape[0], self.model.n, d))
+        G[:, self.independent] = np.eye(d)
+        G[:, self.dependent] = -Jw_inv @ J[:, :, self.independent]
+        return G, Jw_inv
+
     def velocities(self, q, yd):
         """q̇ = G ẏ, (T, n), and G (T, n, d)."""
-        J = self.jacobian(q)
-        Jw, Jy = J[:, :, self.dependent], J[:, :, self.independent]
-        T, d = yd.shape
-        G = np.zeros((T, self.model.n, d))
-        G[:, self.independent] = np.eye(d)
-        G[:, self.dependent] = -np.linalg.solve(Jw, Jy)
+        G = self.velocity_map(q)[0]
         return np.einsum("tnd,td->tn", G, yd), G
 
     def accelerations(self, q, qd, ydd, G=None):
