@@ -246,6 +246,13 @@ class TrajectoryObjective:
         C = self.control_points(x)
         return tuple(self.spline.basis(t, nu) @ C for nu in range(3))
 
+    def joint_states(self, x, t):
+        """q, q̇, q̈ of every joint of the model at times t, each (T, n): the spline itself
+        for a tree, the loops solved for a closed chain (its stage's ``states``)."""
+        z = self.trajectory(x, t)
+        states = getattr(self.stage, "states", None)
+        return z if states is None else states(*z)[:3]
+
     def torques(self, x, t) -> np.ndarray:
         """Actuated torques u at times t, (T, nu) (a stage's other outputs left out)."""
         return getattr(self.stage, "torques", self.stage.value)(*self.trajectory(x, t))

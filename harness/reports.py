@@ -309,8 +309,7 @@ def _body_names(m) -> list[str]:
 def _positions(obj, m, x, t) -> np.ndarray:
     """MuJoCo qpos (T, nq) of the plan x at times t (q is qpos; closed chains: every joint,
     the loops solved)."""
-    z = obj.trajectory(x, t)
-    q = z[0] if getattr(obj, "loop", None) is None else obj.stage.states(*z)[0]
+    q = obj.joint_states(x, t)[0]
     if q.shape[1] != m.nq:
         raise ValueError(
             f"the plan has {q.shape[1]} joint coordinates but the MuJoCo model has nq = {m.nq}"

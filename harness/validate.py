@@ -160,7 +160,7 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
     if not math.isclose(steps * timestep, obj.spline.t_f, rel_tol=1e-9):
         raise ProblemError(f"timestep {timestep} does not divide t_f = {obj.spline.t_f}")
     t = np.arange(steps + 1) * timestep
-    q_plan = _plan(obj, x, t)[0]
+    q_plan = obj.joint_states(x, t)[0]
     if torque_time not in ("midpoint", "start"):
         raise ProblemError(f"torque_time: got {torque_time!r}, expected 'midpoint' or 'start'")
     mid = (np.arange(steps) + (0.5 if torque_time == "midpoint" else 0.0)) * timestep
@@ -198,14 +198,6 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
     return Replay(timestep, t, q_sim, q_plan, err, clamped, loop_res, solref)
 
 
-def _plan(obj, x, t):
-    """q, q̇, q̈ of every joint at times t (closed chains: the loops solved)."""
-    z = obj.trajectory(x, t)
-    if getattr(obj, "loop", None) is None:
-        return z
-    return obj.stage.states(*z)[:3]
-
-
 def _equality_terms(m, d, q, qd, qdd):
     """At one state: MuJoCo's dense equality Jacobian J, B = actuator_moment (gear
     included), M q̈ + qfrc_bias (mj_rne) and qfrc_passive."""
@@ -232,7 +224,7 @@ def _closed_chain_residual(obj, x) -> float:
     """max over nodes of the least-squares residual of Bᵀu + τ_ext + Jᵀλ = M q̈ + bias −
     passive, relative to max(‖M q̈ + bias‖, 1)."""
     m, d = _dense_model(obj)
-    q, qd, qdd = _plan(obj, x, obj.quad.t)
+    q, qd, qdd = obj.joint_states(x, obj.quad.t)
     u = obj.torques(x, obj.quad.t)
     gears = np.array([a.gear for a in obj.model.actuators])
     ext = _external(obj)
@@ -297,7 +289,7 @@ def _closed_chain_cost(obj, x, nodes, weights, ext) -> float:
     """J with u from MuJoCo's terms alone: the Ŵ-minimum-norm u with Nᵀ(B/gear)ᵀu =
     Nᵀ(M q̈ + bias − passive − τ_ext), N = null(J) (the constraint forces drop out)."""
     m, d = _dense_model(obj)
-    q, qd, qdd = _plan(obj, x, nodes)
+    q, qd, qdd = obj.joint_states(x, nodes)
     gears = np.array([a.gear for a in obj.model.actuators])
     winv = 1.0 / obj.cost.weights[: obj.stage.n_torques]
     total = 0.0

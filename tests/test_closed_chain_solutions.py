@@ -31,9 +31,7 @@ def _solved(name):
 
 def _trajectory(obj, x, t):
     """q, q̇, q̈ of every joint and u at times t."""
-    y, yd, ydd = obj.trajectory(x, t)
-    q, qd, qdd, _, _ = obj.stage.states(y, yd, ydd)
-    return q, qd, qdd, obj.torques(x, t)
+    return (*obj.joint_states(x, t), obj.torques(x, t))
 
 
 def _ext(obj):
