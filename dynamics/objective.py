@@ -194,7 +194,14 @@ class TrajectoryObjective:
                 )
             e = spline.basis(np.array([spline.t_f]), 0)[0]
             b = spline.basis(np.array([spline.t_f]), 1)[0]
-            self.terminal = (rq, rv, e, b, 2 * rq * np.outer(e, e) + 2 * rv * np.outer(b, b))
+            with np.errstate(over="ignore"):
+                P = 2 * rq * np.outer(e, e) + 2 * rv * np.outer(b, b)
+            if not np.isfinite(P).all():  # fuzzed ρ = 1e308: ∇²J would be inf at every x
+                raise ProblemError(
+                    f"terminal penalty weights: got {terminal}, expected weights whose "
+                    "curvature 2ρ(basis at t_f)² is finite"
+                )
+            self.terminal = (rq, rv, e, b, P)
         nfree = m - nfix - nend
         self.n = nfree * d
         self.bandwidth = min((k + 1) * d - 1, self.n - 1)

@@ -288,7 +288,7 @@ def _plan_from_json(path: Path):
 
 
 # Commands that live in their own modules register themselves on import.
-from harness import paper_cmd, sweep_cmd  # noqa: E402, F401
+from harness import bench_cmd, paper_cmd, sweep_cmd  # noqa: E402, F401
 
 # --------------------------------------------------------------------------- entry point
 

@@ -731,11 +731,19 @@ def _dask_plugin():
     """
     from distributed import WorkerPlugin
 
+    env = dict(THREAD_ENV)
+
     class PinThreads(WorkerPlugin):
         idempotent = True
 
         def setup(self, worker) -> None:
-            _pin_threads()
+            # Only the captured dict and os: calling _pin_threads made the worker import
+            # this module to unpickle the plugin, and numba with it, before the variable
+            # was set, so Dask workers ran numba on every core (found by
+            # tests/reliability/test_sweep_determinism.py).
+            import os
+
+            os.environ.update(env)
 
     return PinThreads()
 

@@ -327,8 +327,16 @@ def load_problem(name_or_path: str | os.PathLike) -> Problem:
 
 
 # Largest start or end joint position accepted (rad or m): far beyond any joint, and small
-# enough that J cannot overflow (a fuzzed 7e78 degrees made it +inf).
+# enough that J cannot overflow (a fuzzed 7e78 degrees made it +inf).  Initial-guess
+# control points are held to the same limit.
 MAX_POSE = 1e3
+# Shortest motion accepted, s: a subnormal t_f (5e-324) collapsed the knot vector and
+# raised scipy's ValueError; at 1e-6 s J is still far from overflowing (J ~ Δq²/t_f³).
+MIN_T_F = 1e-6
+# Most control points per joint: 100 times the paper's 9 or 10.  The basis matrices are
+# dense (samples × control points), so a fuzzed 10**9 (or 2**70) control points raised
+# MemoryError (or ValueError) instead of naming the key.
+MAX_CONTROL_POINTS = 1000
 
 
 def _joint_vector(model: Model, names, table: dict, where: str, key: str, default, convert,
@@ -466,8 +474,20 @@ def build(problem: Problem, threads: int | None = None):
             j = bad[0]
             raise ProblemError(
                 f"{where}: key '{label}.{names[j]}': pose {pose[j]:.6g} lies outside the "
-                f"joint's bounds [{lo[j]:.6g}, {hi[j]:.6g}] (SI units)"
+                f"joint's bounds [{lo[j]:.6g}, {hi[j]:.6g}] (SI units); expected a pose "
+                "within them"
             )
+    if isinstance(problem.t_f, int | float) and 0 < problem.t_f < MIN_T_F:
+        raise ProblemError(
+            f"{where}: key 't_f': got {problem.t_f:.6g} s, expected a time >= {MIN_T_F:g} s"
+        )
+    # Checked here rather than in parse_problem: a sweep replaces control_points.
+    m = problem.control_points
+    if isinstance(m, int | np.integer) and m > MAX_CONTROL_POINTS:
+        raise ProblemError(
+            f"{where}: key 'spline.control_points': got {m}, expected an integer in "
+            f"(degree, {MAX_CONTROL_POINTS}]"
+        )
     try:
         spline = ClampedBSpline.uniform(problem.control_points, problem.degree, problem.t_f)
         quad = gauss_legendre(spline, problem.points_per_span)
@@ -490,7 +510,14 @@ def build(problem: Problem, threads: int | None = None):
                     f"{where}: key 'initial_guess.{name}': {len(vals)} values, expected {nfree} "
                     f"(the free control points of {problem.control_points})"
                 )
-            cols.append(_to_si(model.joint_types[model.joint_index(name)], vals))
+            col = _to_si(model.joint_types[model.joint_index(name)], vals)
+            big = np.flatnonzero(np.abs(col) > MAX_POSE)
+            if big.size:  # as start/end: 1e300 degrees made J NaN at x0
+                raise ProblemError(
+                    f"{where}: key 'initial_guess.{name}[{big[0]}]': {col[big[0]]:.6g} (SI "
+                    f"units) is beyond ±{MAX_POSE:g} rad or m; expected a joint position"
+                )
+            cols.append(col)
         x0 = np.stack(cols, axis=1).ravel()
     cost = TorqueCost(w, lim, problem.limit_weight)
     tau_ext = ext if np.any(ext) else None
@@ -522,6 +549,20 @@ def build(problem: Problem, threads: int | None = None):
         raise ProblemError(f"{where}: {e}") from None
     obj.model, obj.problem, obj.loop = model, problem, loop
     obj.actuated_names = tuple(act_names)
+    # Values that each pass their own check can still overflow J together (fuzzed: t_f =
+    # 1e-200 s gave NaN, a weight of 1e308 or an external torque of 1e300 gave +inf).  Such
+    # a problem is refused here, naming the keys that scale J, instead of ending every run
+    # non_finite.  A loop that cannot close at x0 is not this error: that run ends
+    # non_finite with the failed closure in its message (README, "Closed chains").
+    with np.errstate(all="ignore"):
+        f0 = obj.fun(obj.x0)
+    if not math.isfinite(f0) and not obj.infeasible:
+        raise ProblemError(
+            f"{where}: J at the initial guess is {f0}, not a finite number: the magnitudes "
+            f"of the keys 't_f' ({problem.t_f:.6g} s), 'cost', 'external_torques', "
+            "'terminal' and 'initial_guess', or the MJCF's masses and lengths, overflow "
+            "floating point; expected values for which J is finite"
+        )
     return obj
 
 
@@ -608,9 +649,10 @@ def _check_closes(loop, q0, qf, where: str) -> np.ndarray:
             if start is None:
                 start = (q[-1, loop.independent].copy(), q[-1, loop.dependent].copy())
         except LoopClosureError as e:
+            origin = "reference pose" if label == "start" else "start"
             raise ProblemError(
                 f"{where}: key '{label}': the loops cannot be closed at the {label} pose, "
-                f"reached from the {'reference pose' if label == 'start' else 'start'} "
-                f"along a straight line: {e}"
+                f"reached from the {origin} along a straight line: {e}; expected a pose "
+                f"the loops reach from the {origin}"
             ) from None
     return start

@@ -35,10 +35,13 @@ def test_project_metadata(pyproject):
         "pytest",
         "pytest-benchmark",
         "hypothesis",
+        "psutil",  # tests/reliability: worker RSS, processes and open files
         "pin",
         "ruff",
         "rerun-sdk[catalog]>=0.41,<0.42",  # RrdReader, to read recordings back in tests
+        "casadi>=3.6",  # the CasADi + IPOPT peer of `lienewton bench`, checked in tests
     }
+    assert set(project["optional-dependencies"]["bench"]) == {"casadi>=3.6", "pin"}
     assert pyproject["build-system"]["build-backend"] == "setuptools.build_meta"
     assert not (ROOT / "setup.py").exists()
 

@@ -1,0 +1,120 @@
+"""Peers under pytest-benchmark: CasADi + IPOPT on the two-link, Pinocchio on 2–30 DOF chains.
+
+``python -m pytest tests/bench/test_bench_peers.py --benchmark-only`` prints the ratios of
+medians after the table (tests/bench/conftest.py).  ``lienewton bench`` measures the same
+and more (set-up times, the closed chain, scaling, memory) into reports/bench/.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dynamics
+import models
+import solvers
+from harness import casadi_peer
+from models.chains import chain_xml
+from models.problem import build, load_problem
+
+ca = pytest.importorskip("casadi")
+pin = pytest.importorskip("pinocchio")
+
+T = 256
+
+
+@pytest.fixture(scope="module")
+def two_link():
+    obj = build(load_problem("two_link"), threads=1)
+    ref = solvers.minimize(obj, method="newton")
+    peer = casadi_peer.solve(obj, eval_repeats=1)
+    assert peer.cost == pytest.approx(ref.fun, rel=1e-6)
+    return obj, ref, peer
+
+
+GROUP_CASADI = "two-link: ours vs CasADi+IPOPT (SX)"
+
+
+@pytest.mark.benchmark(group=GROUP_CASADI)
+def test_casadi_solve(benchmark, two_link):
+    _, _, peer = two_link
+    sol = benchmark(lambda: peer.solver(**peer.args))
+    assert float(sol["f"]) == pytest.approx(peer.cost, rel=1e-9)
+
+
+@pytest.mark.benchmark(group=GROUP_CASADI)
+def test_ours_newton_solve(benchmark, two_link):
+    obj, ref, _ = two_link
+    benchmark.extra_info["baseline"] = "test_casadi_solve"
+    res = benchmark(solvers.minimize, obj, method="newton")
+    assert res.success and res.fun == pytest.approx(ref.fun, rel=1e-12)
+
+
+@pytest.mark.benchmark(group=GROUP_CASADI)
+def test_casadi_grad_hess(benchmark, two_link):
+    _, ref, peer = two_link
+    grad_f = peer.solver.get_function("nlp_grad_f")
+    hess_l = peer.solver.get_function("nlp_hess_l")
+    benchmark(lambda: (grad_f(ref.x, []), hess_l(ref.x, [], 1.0, [])))
+
+
+@pytest.mark.benchmark(group=GROUP_CASADI)
+def test_ours_grad_hess(benchmark, two_link):
+    obj, ref, peer = two_link
+    benchmark.extra_info["baseline"] = "test_casadi_grad_hess"
+    benchmark(obj.hess, ref.x)
+    # the same derivatives: CasADi's AD gradient at x0 (at the optimum both are rounding)
+    _, g = obj.grad(obj.x0)
+    g_peer = np.asarray(peer.solver.get_function("nlp_grad_f")(obj.x0, [])[1]).ravel()
+    np.testing.assert_allclose(g, g_peer, rtol=1e-8, atol=1e-8 * np.abs(g_peer).max())
+
+
+GROUP_PIN = "chains T=256: ours vs Pinocchio loop"
+
+
+@pytest.fixture(scope="module", params=[2, 7, 12, 30])
+def chain(request, tmp_path_factory):
+    n = request.param
+    xml = chain_xml(n, passive=False)  # Pinocchio's RNEA has no damping or springs
+    path = tmp_path_factory.mktemp("bench") / f"chain{n}.xml"
+    path.write_text(xml)
+    rng = np.random.default_rng(0)
+    states = tuple(rng.uniform(-1, 1, (T, n)) for _ in range(4))
+    return models.load_mjcf(xml), pin.buildModelFromMJCF(str(path)), states
+
+
+def _pin_loop(pm, pd, q, qd, qdd):
+    out = np.empty((q.shape[0], 3, q.shape[1], q.shape[1]))
+    for t in range(q.shape[0]):
+        pin.computeRNEADerivatives(pm, pd, q[t], qd[t], qdd[t])
+        out[t, 0], out[t, 1], out[t, 2] = pd.dtau_dq, pd.dtau_dv, pd.M
+    return out
+
+
+@pytest.mark.benchmark(group=GROUP_PIN)
+def test_pin_chain(benchmark, chain):
+    model, pm, (q, qd, qdd, _) = chain
+    out = benchmark(_pin_loop, pm, pm.createData(), q, qd, qdd)
+    _, dq, dqd, M = dynamics.inverse_dynamics_derivatives(model, q, qd, qdd)
+    scale = np.abs(M).max()
+    assert np.abs(out[:, 2] - M).max() < 1e-9 * scale
+    assert np.abs(out[:, 1] - dqd).max() < 1e-9 * max(1.0, np.abs(dqd).max())
+
+
+def _baseline(benchmark, request):
+    n = request.node.callspec.id
+    benchmark.extra_info["baseline"] = f"test_pin_chain[{n}]"
+
+
+@pytest.mark.benchmark(group=GROUP_PIN)
+def test_ours_first_chain(benchmark, chain, request):
+    model, _, (q, qd, qdd, _) = chain
+    _baseline(benchmark, request)
+    benchmark(dynamics.inverse_dynamics_derivatives, model, q, qd, qdd, threads=1)
+
+
+@pytest.mark.benchmark(group=GROUP_PIN)
+def test_ours_second_order_chain(benchmark, chain, request):
+    model, _, (q, qd, qdd, lam) = chain
+    _baseline(benchmark, request)
+    benchmark(dynamics.inverse_dynamics_second_order, model, q, qd, qdd, lam, threads=1)

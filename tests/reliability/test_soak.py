@@ -1,0 +1,128 @@
+"""Soak: 200 short runs on 2 local workers leak no memory, processes or files (issue 7, part 6).
+
+The cheapest grid point: the two-link with 5 control points (one free point per joint),
+Newton, at most 3 iterations; 200 seeds.  A background thread samples the workers' RSS
+(psutil) against the number of rows on disk; the growth per run after a warm-up must stay
+below :data:`MAX_GROWTH_PER_RUN`, and so must the parent's.  After the sweep the parent
+has the children, open files and threads it had before.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import threading
+import time
+from pathlib import Path
+
+import psutil
+from procs import pool_workers
+
+from harness import sweep as sweeps
+
+RUNS = 200
+WARM_UP = 40  # rows before the baseline: imports, numba caches, first allocations
+# A worker's RSS may grow by less than this per run after the warm-up (both workers
+# summed).  Measured here: 0 to 3 KiB per run (the allocator's arenas grow in steps);
+# a leaked objective (its basis and quadrature arrays, ~50 KiB even at 5 control points)
+# or a kept result per run would exceed it.
+MAX_GROWTH_PER_RUN = 32 * 1024  # bytes
+SOAK = f"""
+name = "soak"
+problems = ["two_link"]
+solvers = ["newton"]
+control_points = [5]
+seeds = {list(range(RUNS))}
+max_iter = 3
+"""
+
+
+class Sampler(threading.Thread):
+    """(rows on disk, summed worker RSS) every 20 ms while the sweep runs."""
+
+    def __init__(self, csv: Path) -> None:
+        super().__init__(daemon=True)
+        self.csv, self.samples, self.stop = csv, [], threading.Event()
+        self.pids: set[int] = set()
+
+    def run(self) -> None:
+        me = psutil.Process()
+        while not self.stop.is_set():
+            rows = self.csv.read_bytes().count(b"\n") - 1 if self.csv.exists() else 0
+            rss = 0
+            workers = pool_workers(me.pid)
+            for w in workers:
+                try:
+                    rss += w.memory_info().rss
+                except psutil.NoSuchProcess:
+                    rss = -1  # a worker left mid-sample: drop it
+                    break
+            if len(workers) == 2 and rss > 0:
+                self.pids.update(w.pid for w in workers)
+                self.samples.append((rows, rss))
+            time.sleep(0.02)
+
+
+def test_soak_200_runs_on_2_workers_no_growth_no_leaks(tmp_path):
+    sweep_file = tmp_path / "soak.toml"
+    sweep_file.write_text(SOAK)
+    sweep = sweeps.load_sweep(sweep_file)
+    me = psutil.Process()
+    # A short sweep first starts what a process keeps once, whatever the number of sweeps:
+    # multiprocessing's resource tracker and tqdm's monitor thread.
+    warm = dataclasses.replace(sweep, seeds=(0, 1))
+    sweeps.run_sweep(warm, tmp_path / "warm.csv", workers=2, progress=False)
+    gc.collect()
+    before = {
+        "children": {c.pid for c in me.children(recursive=True)},
+        "fds": me.num_fds(),
+        "files": {f.path for f in me.open_files()},
+        "threads": {t.ident for t in threading.enumerate()},
+    }
+    rss_before = me.memory_info().rss
+    out = tmp_path / "soak.csv"
+    sampler = Sampler(out)
+    sampler.start()
+    start = time.perf_counter()
+    try:
+        outcome = sweeps.run_sweep(sweep, out, workers=2, progress=False)
+    finally:
+        sampler.stop.set()
+        sampler.join()
+    elapsed = time.perf_counter() - start
+    assert (outcome.total, outcome.ran, sum(outcome.statuses.values())) == (RUNS, RUNS, RUNS)
+    assert sweeps.ERROR_STATUS not in outcome.statuses
+    assert sorted(sweeps.read_results(out)["run_id"]) == sorted(s.run_id for s in sweep.runs())
+
+    # Memory: summed worker RSS after the warm-up against the last sample.
+    late = [(r, m) for r, m in sampler.samples if r >= WARM_UP]
+    assert len(late) >= 10, f"too few samples ({len(sampler.samples)}) in {elapsed:.1f} s"
+    (r0, m0), (r1, m1) = late[0], late[-1]
+    assert r1 - r0 >= RUNS // 2, (r0, r1)
+    growth = (m1 - m0) / (r1 - r0)
+    print(f"soak: {RUNS} runs in {elapsed:.1f} s; worker RSS {m0 / 2**20:.1f} -> "
+          f"{m1 / 2**20:.1f} MiB over rows {r0}..{r1}: {growth / 1024:.2f} KiB/run")  # fmt: skip
+    assert growth < MAX_GROWTH_PER_RUN
+    gc.collect()
+    parent = (me.memory_info().rss - rss_before) / RUNS  # the sweep's own process
+    print(f"soak: parent RSS grew {parent / 1024:.2f} KiB per run")
+    assert parent < MAX_GROWTH_PER_RUN
+    assert len(sampler.pids) == 2  # one pool, never rebuilt: no worker died
+
+    # Nothing left behind: no live workers, no open CSV, no extra threads or descriptors.
+    def leftovers() -> tuple[list[int], list[str]]:
+        alive = [p for p in sampler.pids if psutil.pid_exists(p)
+                 and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]  # fmt: skip
+        threads = [t.name for t in threading.enumerate() if t.ident not in before["threads"]]
+        return alive, threads
+
+    deadline = time.monotonic() + 30  # generous: the workers are joined before return
+    while any(leftovers()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    alive, threads = leftovers()
+    assert not alive, f"pool workers {alive} outlived the sweep"
+    assert not threads, f"threads {threads} outlived the sweep"
+    assert {c.pid for c in me.children(recursive=True)} <= before["children"]
+    assert {f.path for f in me.open_files()} <= before["files"]
+    assert str(out) not in {f.path for f in me.open_files()}
+    assert me.num_fds() <= before["fds"]
