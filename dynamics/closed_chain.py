@@ -75,6 +75,7 @@ class ClosedChainTorques:
         # (y, w) where every continuation starts: the reference pose, or the start pose
         self.start = (loop.q_ref[loop.independent].copy(), loop.q_ref[loop.dependent].copy())
         self._states = None
+        self._mode = None  # (start, sign of det J_w there)
 
     # -- loops ------------------------------------------------------------------------
 
@@ -87,10 +88,16 @@ class ClosedChainTorques:
         the first-order prediction) from :attr:`start`, the closed (y, w) at the start pose
         set by ``models.problem.build`` (default the reference pose).  Always the same
         start, so u is a function of y alone and runs are reproducible.  Raises
-        LoopClosureError where Newton fails or J_w becomes singular.
+        LoopClosureError where Newton fails, J_w becomes singular, or det J_w has left the
+        start's sign (a singular pose crossed between samples).
         """
         q, J = self.loop.solve(y, start=self.start, return_jacobian=True, fast=self.fast)
-        self.loop.check_conditioning(q, J[:, :, self.loop.dependent])
+        # the start's assembly mode: det J_w keeps its sign there (models.problem.build may
+        # replace self.start after construction, hence keyed on it)
+        key = tuple(np.concatenate(self.start).tolist())
+        if self._mode is None or self._mode[0] != key:
+            self._mode = (key, self.loop.mode_sign(*self.start))
+        self.loop.check_conditioning(q, J[:, :, self.loop.dependent], self._mode[1])
         return q, J
 
     def states(self, y, yd, ydd):

@@ -412,22 +412,43 @@ class LoopClosure:
             f"after {NEWTON_MAX_ITER} Newton steps); dependent joints {names}"
         )
 
-    def check_conditioning(self, q, Jw=None) -> np.ndarray:
+    def check_conditioning(self, q, Jw=None, mode_sign: float | None = None) -> np.ndarray:
         """σ_min of J_w at every sample, (T,); LoopClosureError where it collapses.
 
-        ``Jw`` (T, r, r), if given, is J_w at q (saves recomputing it).
+        ``Jw`` (T, r, r), if given, is J_w at q (saves recomputing it).  With ``mode_sign``
+        (the sign of det J_w in the assembly mode, e.g. at the continuation's start), a
+        sample where det J_w has the other sign is refused too: det J_w is continuous
+        along the continuation path, so the path crossed a singular pose (det = 0) before
+        that sample, even if no sample lies near it (a parallelogram passing its flat
+        pose between two nodes; found by tests/reliability/test_numerical_edges.py).  A
+        path that touches a singular pose and turns back between two samples keeps the
+        sign and is not seen.
         """
         Jw = self.jacobian(q)[:, :, self.dependent] if Jw is None else Jw
         sv = np.linalg.svd(Jw, compute_uv=False)
         smin = sv.min(axis=1)
+        names = [self.model.joint_names[i] for i in self.dependent]
         bad = np.flatnonzero(smin < SINGULAR_TOL * np.maximum(1.0, sv.max(axis=1)))
         if bad.size:
-            names = [self.model.joint_names[i] for i in self.dependent]
             raise LoopClosureError(
                 f"loop closure: J_w singular at sample {bad[0]} (σ_min = {smin[bad[0]]:.3g}); "
                 f"dependent joints {names}"
             )
+        if mode_sign is not None:
+            flipped = np.flatnonzero(np.sign(np.linalg.det(Jw)) != mode_sign)
+            if flipped.size:
+                raise LoopClosureError(
+                    f"loop closure: det J_w changed sign before sample {flipped[0]}: the motion "
+                    f"passes a singular pose of the loops there and leaves the start's "
+                    f"assembly mode; dependent joints {names}"
+                )
         return smin
+
+    def mode_sign(self, y, w) -> float:
+        """Sign of det J_w at the closed pose with independent joints y and dependent w."""
+        q = np.empty((1, self.model.n))
+        q[0, self.independent], q[0, self.dependent] = y, w
+        return float(np.sign(np.linalg.det(self.jacobian(q)[0][:, self.dependent])))
 
     def velocity_map(self, q, J=None):
         """G = [I; −J_w⁻¹ J_y] (T, n, d), so that q̇ = G ẏ, and J_w⁻¹ (T, r, r), at closed

@@ -226,6 +226,12 @@ def _solve(obj, method: str, **kw):
 
 
 def bench_casadi(bench: Bench, s: Settings) -> None:
+    try:
+        import casadi  # noqa: F401
+    except ImportError:  # the other sections still run
+        bench.add(Row("casadi", "-", "casadi ipopt", "solve",
+                      note="casadi not installed (pip install 'lienewton[bench]')"))  # fmt: skip
+        return
     for name in s.casadi_cases:
         _casadi_case(bench, s, name)
 

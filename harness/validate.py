@@ -84,6 +84,9 @@ class Validation:
         cost_mujoco: J from mj_rne on a 10× finer quadrature.
         cost_rel_diff: |cost_mujoco − cost| / cost.
         replay_joint_names: joint names, for :meth:`lines`.
+        replay_stage: a third rollout at dt with the torques set at every RK4 stage's
+            own time (``torque_time="stage"``), reported beside the prescribed midpoint
+            rule: it shows how much of the replay error is the midpoint hold itself.
     """
 
     replay: Replay
@@ -94,6 +97,7 @@ class Validation:
     cost_mujoco: float
     cost_rel_diff: float
     replay_joint_names: tuple[str, ...] = ()
+    replay_stage: Replay | None = None
 
     def lines(self) -> list[str]:
         """Human-readable summary, one figure per line."""
@@ -107,6 +111,13 @@ class Validation:
             f"replay dt = {self.replay_half.timestep * 1e3:g} ms: max |q_sim − q_plan| {err2}",
             f"observed order: {self.order:.2f}",
         ]
+        if self.replay_stage is not None:
+            rs = self.replay_stage
+            out.append(
+                f"replay dt = {rs.timestep * 1e3:g} ms with u set at every RK4 stage (MuJoCo's "
+                f"control callback, not held over the step): max |q_sim − q_plan| "
+                f"{float(rs.max_error.max()):.3g}"
+            )
         for r in (self.replay, self.replay_half) if self.replay.solref else ():
             out.append(
                 f"replay dt = {r.timestep * 1e3:g} ms: loop residual max {r.loop_residual:.3g} "
@@ -145,8 +156,13 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
         obj: the problem's objective (``models.problem.build``).
         x: (N,) free control points of the plan.
         timestep: dt, s; must divide t_f.
-        torque_time: "midpoint" applies u(t_k + dt/2) during step k (second order);
-            "start" applies u(t_k), which is only first order (kept as a control).
+        torque_time: "midpoint" applies u(t_k + dt/2) during step k (second order; the
+            default, as the harness issue prescribes); "start" applies u(t_k), which is
+            only first order (kept as a control); "stage" sets u at each RK4 stage's own
+            time through MuJoCo's control callback, so the torques are not held over the
+            step at all (measured at 2 ms on the Newton optima: two_link 9.7e-7 rad,
+            closed_chain 2.8e-5, rower 1.4e-3, against 4.1e-4, 2.8e-3 and 1.04e-2 with
+            "midpoint").
     """
     closed = getattr(obj, "loop", None) is not None
     m = _mujoco_model(obj, timestep)
@@ -161,36 +177,59 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
         raise ProblemError(f"timestep {timestep} does not divide t_f = {obj.spline.t_f}")
     t = np.arange(steps + 1) * timestep
     q_plan = obj.joint_states(x, t)[0]
-    if torque_time not in ("midpoint", "start"):
-        raise ProblemError(f"torque_time: got {torque_time!r}, expected 'midpoint' or 'start'")
-    mid = (np.arange(steps) + (0.5 if torque_time == "midpoint" else 0.0)) * timestep
-    tau = obj.torques(x, mid)  # u: what the joints must supply, τ_ext already counted
+    if torque_time not in ("midpoint", "start", "stage"):
+        raise ProblemError(
+            f"torque_time: got {torque_time!r}, expected 'midpoint', 'start' or 'stage'"
+        )
+    # u on a half-step grid covers every time any mode reads: t_k, t_k + dt/2 and t_k + dt
+    half = np.arange(2 * steps + 1) * (timestep / 2)
+    tau = obj.torques(x, half)  # u: what the joints must supply, τ_ext already counted
     # motors take u/gear through ctrl; joints without a motor take u through qfrc_applied
     motor = {a.joint: (i, a.gear) for i, a in enumerate(obj.model.actuators)}
     ext = _external(obj)
-    d.qpos[:] = q_plan[0]
-    d.qvel[:] = 0.0
-    q_sim = np.empty_like(q_plan)
-    q_sim[0] = d.qpos
-    clamped = False
     gears = np.array([a.gear for a in obj.model.actuators])
-    for k in range(steps):
+    lim = m.actuator_ctrllimited.astype(bool)
+    lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+    clamped = False
+
+    def apply(d, u):
+        nonlocal clamped
         d.qfrc_applied[:] = ext
         if closed:  # u is per actuator, in obj.model.actuators' order
-            d.ctrl[:] = tau[k] / gears
+            d.ctrl[:] = u / gears
         else:
             for j in range(obj.model.n):
                 if j in motor:
                     a, gear = motor[j]
-                    d.ctrl[a] = tau[k, j] / gear
+                    d.ctrl[a] = u[j] / gear
                 else:
-                    d.qfrc_applied[j] += tau[k, j]
+                    d.qfrc_applied[j] += u[j]
         if m.nu:
-            lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
-            lim = m.actuator_ctrllimited.astype(bool)
             clamped |= bool(np.any(lim & ((d.ctrl < lo) | (d.ctrl > hi))))
-        mujoco.mj_step(m, d)
-        q_sim[k + 1] = d.qpos
+
+    d.qpos[:] = q_plan[0]
+    d.qvel[:] = 0.0
+    q_sim = np.empty_like(q_plan)
+    q_sim[0] = d.qpos
+    offset = {"start": 0, "midpoint": 1}.get(torque_time)
+    if torque_time == "stage":
+        # MuJoCo calls the control callback in each RK4 stage with d.time at the stage's
+        # time (t_k, t_k + dt/2 twice, t_k + dt; checked in tests/test_validate.py).  The
+        # callback is process-global: set for this rollout only, then restored.
+        def control(_m, d):
+            apply(d, tau[int(round(d.time / (timestep / 2)))])
+
+        previous = mujoco.get_mjcb_control()
+        mujoco.set_mjcb_control(control)
+    try:
+        for k in range(steps):
+            if offset is not None:
+                apply(d, tau[2 * k + offset])
+            mujoco.mj_step(m, d)
+            q_sim[k + 1] = d.qpos
+    finally:
+        if torque_time == "stage":
+            mujoco.set_mjcb_control(previous)
     err = np.abs(q_sim - q_plan).max(axis=0)
     loop_res = None
     if closed:
@@ -311,6 +350,7 @@ def validate(obj, x, timestep: float = DEFAULT_TIMESTEP) -> Validation:
     """Run the three checks of the module docstring on the plan x."""
     r1 = replay(obj, x, timestep)
     r2 = replay(obj, x, timestep / 2)
+    rs = replay(obj, x, timestep, torque_time="stage")
     e1, e2 = float(r1.max_error.max()), float(r2.max_error.max())
     order = math.log2(e1 / e2) if e2 > 0 else math.inf
     J = obj.fun(x) - obj.terminal_penalty(x)[0]  # the integral only: Φ is not a torque
@@ -319,5 +359,5 @@ def validate(obj, x, timestep: float = DEFAULT_TIMESTEP) -> Validation:
     inverse = _closed_chain_residual(obj, x) if closed else inverse_dynamics_error(obj, x)
     return Validation(
         r1, r2, order, inverse, J, Jm, abs(Jm - J) / abs(J),
-        replay_joint_names=tuple(obj.model.joint_names),
+        replay_joint_names=tuple(obj.model.joint_names), replay_stage=rs,
     )  # fmt: skip

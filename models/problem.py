@@ -632,7 +632,8 @@ def _soft_ranges(problem: Problem, model: Model, loop, where: str):
 
 
 def _check_closes(loop, q0, qf, where: str) -> np.ndarray:
-    """The loops close at the start and end poses, reached by continuation from q_ref.
+    """The loops close at the start and end poses, reached by continuation from q_ref
+    without crossing a singular pose (det J_w keeps the reference pose's sign).
 
     Returns:
         (y, w) at the start pose, (d,) and (n − d,).
@@ -642,10 +643,13 @@ def _check_closes(loop, q0, qf, where: str) -> np.ndarray:
     y_ref = loop.q_ref[loop.independent]
     path = [("start", y_ref, q0), ("end", q0, qf)]
     start = None
+    # both poses in the reference pose's assembly mode: det J_w keeps its sign on the way
+    sign = loop.mode_sign(y_ref, loop.q_ref[loop.dependent])
     for label, a, b in path:
         y = a + np.linspace(0.0, 1.0, 41)[:, None] * (b - a)
         try:
             q = loop.solve(y, start=start)
+            loop.check_conditioning(q, mode_sign=sign)
             if start is None:
                 start = (q[-1, loop.independent].copy(), q[-1, loop.dependent].copy())
         except LoopClosureError as e:

@@ -29,7 +29,7 @@ def test_replay_tracks_the_plan_and_is_second_order(plan):
     assert not v.replay.clamped
     assert v.inverse_rel_error <= 1e-9
     assert v.cost_rel_diff <= 1e-8
-    assert len(v.lines()) == 5
+    assert len(v.lines()) == 6
 
 
 def test_torques_at_step_starts_are_only_first_order(plan):
@@ -40,6 +40,41 @@ def test_torques_at_step_starts_are_only_first_order(plan):
     order = math.log2(e1 / e2)
     assert order < 1.3
     assert e1 > 10 * replay(obj, x, 2e-3).max_error.max()
+
+
+def test_mujoco_calls_the_control_callback_at_every_rk4_stage_time():
+    """The premise of torque_time="stage": one RK4 step of h calls mjcb_control at t, at
+    t + h/2 twice and at t + h (MuJoCo 4.0.1)."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(
+        '<mujoco><option integrator="RK4" timestep="0.01"/><worldbody><body>'
+        '<joint name="j" type="hinge"/><geom size=".1" mass="1"/></body></worldbody>'
+        '<actuator><motor joint="j"/></actuator></mujoco>'
+    )
+    d = mujoco.MjData(m)
+    times = []
+    previous = mujoco.get_mjcb_control()
+    mujoco.set_mjcb_control(lambda _m, dd: times.append(dd.time))
+    try:
+        mujoco.mj_step(m, d)
+    finally:
+        mujoco.set_mjcb_control(previous)
+    assert times == pytest.approx([0.0, 0.005, 0.005, 0.01], abs=1e-15)
+
+
+def test_torques_at_every_stage_leave_only_rk4s_own_error(plan):
+    """With u set at each RK4 stage's own time the hold error is gone: the two-link's replay
+    error drops by more than 100x and shrinks at third order or better (the spline's third
+    derivative jumps at the knots), and the callback is removed afterwards."""
+    import mujoco
+
+    obj, x = plan
+    e1 = replay(obj, x, 2e-3, torque_time="stage").max_error.max()
+    e2 = replay(obj, x, 1e-3, torque_time="stage").max_error.max()
+    assert e1 < replay(obj, x, 2e-3).max_error.max() / 100
+    assert math.log2(e1 / e2) >= 2.8
+    assert mujoco.get_mjcb_control() is None
 
 
 def test_replay_starts_at_rest_at_q0(plan):
@@ -110,4 +145,8 @@ def test_closed_chain_replay_is_second_order_and_keeps_the_loops_closed(closed_p
     assert len(v.replay_joint_names) == obj.model.n
     text = "\n".join(v.lines())
     assert "loop residual" in text and "solref (0.004, 1)" in text
+    # with u set at every RK4 stage the hold error goes: the rower meets 1e-2 at 2 ms
+    assert v.replay_stage.max_error.max() <= 1e-2
+    assert v.replay_stage.max_error.max() < v.replay.max_error.max() / 5
+    assert "every RK4 stage" in text
     np.testing.assert_allclose(v.replay.q_sim[0], v.replay.q_plan[0], atol=1e-12)

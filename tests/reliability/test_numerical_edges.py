@@ -248,17 +248,46 @@ def test_an_initial_guess_just_past_the_toggle_ends_non_finite(tmp_path, method)
     assert "['elbow', 'rocker']" in result.message
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known limitation (issue 7 report): only the quadrature samples are checked for "
-    "a singular J_w, so a motion through a parallelogram's flat change point between two "
-    "samples is solved (the continuation may switch branch there) and can converge",
-)
-def test_a_motion_through_a_parallelogram_change_point_does_not_converge(tmp_path):
-    """Parallelogram four-bar (ground = coupler 1.0, crank = rocker 0.4, crank at 0.5 rad
-    at q = 0): every motion from 0° to -60° passes the flat pose at -28.65°, where all
-    links are collinear and J_w is singular."""
-    obj = closed_problem(tmp_path, fourbar_xml(1.0, 0.4, 1.0, 0.4, 0.5), ["crank"],
-                         {"crank": 0.0}, {"crank": -60.0})  # fmt: skip
+PARALLELOGRAM = (1.0, 0.4, 1.0, 0.4, 0.5)  # ground = coupler 1.0, crank = rocker 0.4
+FLAT = -math.degrees(0.5)  # crank angle (deg) where all four links are collinear
+
+
+def test_an_end_pose_past_a_parallelogram_change_point_is_refused(tmp_path):
+    """Every motion from 0° to -60° passes the flat pose at -28.65°, where J_w is singular
+    and the branches meet.  No sample need lie near it, so the build sees it by det J_w
+    changing sign along the continuation, and names the key (it once built, and J(x0)
+    depended on points_per_span: 56.0076 with 6, 55.10 with 20)."""
+    with pytest.raises(ProblemError) as info:
+        closed_problem(tmp_path, fourbar_xml(*PARALLELOGRAM), ["crank"], {"crank": 0.0},
+                       {"crank": -60.0})  # fmt: skip
+    message = str(info.value)
+    assert "key 'end'" in message and "det J_w changed sign" in message
+    assert "['elbow', 'rocker']" in message
+
+
+@pytest.mark.parametrize("points_per_span", [6, 20])
+@pytest.mark.parametrize("method", ALL)
+def test_an_initial_guess_through_a_parallelogram_change_point_ends_non_finite(
+    tmp_path, method, points_per_span
+):
+    """Start and end (0°, -20°) lie on the same side of the flat pose, but the initial
+    guess swings the crank to -40° and back between them: J(x0) = +inf whatever the
+    quadrature, and every solver stops at once with the reason."""
+    obj = closed_problem(tmp_path, fourbar_xml(*PARALLELOGRAM), ["crank"], {"crank": 0.0},
+                         {"crank": -20.0}, initial_guess={"crank": [-40.0, -40.0]},
+                         quadrature={"points_per_span": points_per_span})  # fmt: skip
+    assert obj.fun(obj.x0) == math.inf
+    result = solvers.minimize(obj, method=method, max_time=30)
+    assert result.status is Status.NON_FINITE and not result.success and result.nit == 0
+    assert "det J_w changed sign" in result.message
+
+
+def test_a_motion_near_a_parallelogram_change_point_converges_on_its_side(tmp_path):
+    """From 0° to -20° (8.65° short of the flat pose) Newton converges: the sign test
+    refuses only trial points beyond the flat pose, which the line search backs off."""
+    obj = closed_problem(tmp_path, fourbar_xml(*PARALLELOGRAM), ["crank"], {"crank": 0.0},
+                         {"crank": -20.0})  # fmt: skip
     result = solvers.minimize(obj, method="newton", max_time=30)
-    assert result.status is not Status.CONVERGED
+    assert result.success, result.message
+    q = obj.joint_states(result.x, obj.quad.t)[0][:, obj.loop.independent[0]]
+    assert q.min() > math.radians(FLAT)
