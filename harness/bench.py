@@ -8,7 +8,8 @@ at one thread) unless a row says otherwise, like the peers.  Sections (``SECTION
   exact Hessian (:mod:`harness.casadi_peer`), on the two-link and the closed chain;
   set-up (graph and solver; ours: loading the problem and building the objective) apart
   from the solve, iterations, the cost both reach, and one gradient-plus-Hessian
-  evaluation.  With a C compiler, the two-link also with CasADi's generated code.
+  evaluation.  With a C compiler, also with CasADi's generated code (of the mapped
+  form, :func:`harness.casadi_peer.build_nlp`).
 * ``pinocchio``: ``computeRNEADerivatives`` looped per sample from Python against our
   first derivatives and second-order contraction (τ, ∂τ/∂x and Σλ∂²τ/∂x²), serial chains.
 * ``finite_differences``: ``fd_newton`` (dense and grouped Hessians) and ``fd_bfgs``
@@ -63,8 +64,9 @@ class Settings:
 
     Attributes:
         casadi_cases: problems solved by CasADi + IPOPT.
-        codegen: also CasADi with generated C code (needs a compiler; set-up includes
-            the compile: about 30 s for the two-link, 500 s for the closed chain).
+        codegen: also CasADi with generated C code of the mapped per-node form (needs a
+            compiler; set-up includes the compile: about 1 s for the two-link, 40 s for
+            the closed chain).
         pin_dofs, pin_samples: chain sizes and samples per call of the Pinocchio loop.
         fd_cases: problems of the finite-difference comparison.
         fd_budget: wall-clock cap of one finite-difference run, s.
@@ -78,7 +80,7 @@ class Settings:
     """
 
     casadi_cases: tuple[str, ...] = ("two_link", "closed_chain")
-    codegen: tuple[str, ...] = ("two_link",)
+    codegen: tuple[str, ...] = ("two_link", "closed_chain")
     pin_dofs: tuple[int, ...] = (2, 7, 12, 30)
     pin_samples: int = 256
     fd_cases: tuple[str, ...] = ("two_link", "closed_chain", "rower")

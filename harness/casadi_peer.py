@@ -17,6 +17,10 @@ of every node as extra NLP variables with h(y_s, w_s) = 0 as equality constraint
 feasible point the two problems have the same cost.  The closure rows are the ones
 :class:`dynamics.loops.LoopClosure` selected.
 
+Two forms of the same NLP (:func:`build_nlp`): one expanded SX graph over all nodes, for
+CasADi's virtual machine, and the per-node SX function mapped over the nodes, whose
+generated C code stays small enough to compile (used with ``codegen``).
+
 Only what the bench needs is supported: quadratic costs (no soft torque limits or soft
 ranges) and fixed end control points (no terminal penalty).
 """
@@ -221,8 +225,22 @@ def _sparse(B):
     return scipy.sparse.csc_matrix(np.where(np.abs(B) > 0, B, 0.0))
 
 
-def build_nlp(obj):
-    """The NLP dict and its bounds and start for ``nlpsol``; see the module docstring."""
+def _tree_sample(ca, obj):
+    """SX Function (y, ẏ, ÿ) ↦ u of one node of a tree."""
+    y, yd, ydd = (ca.SX.sym(s, obj.d) for s in ("y", "yd", "ydd"))
+    u = inverse_dynamics_sx(ca, obj.model, y, yd, ydd, obj.stage.tau_ext)
+    return ca.Function("sample", [y, yd, ydd], [u])
+
+
+def build_nlp(obj, mapped: bool = False):
+    """The NLP dict and its bounds and start for ``nlpsol``; see the module docstring.
+
+    By default the whole NLP is one expanded SX graph, CasADi's fastest form for its
+    virtual machine.  With ``mapped`` the per-node SX function is called through
+    ``Function.map`` over the nodes in an MX graph: the same equations, but generated C
+    code then holds one node's function instead of every node's (the closed chain's
+    expanded graph took 495 s to compile at -O0, its mapped form 38 s at -O1; measured).
+    """
     ca = _casadi()
     if not obj.cost.quadratic or obj.terminal is not None:
         raise ProblemError("the CasADi peer supports quadratic costs with fixed end poses only")
@@ -230,49 +248,61 @@ def build_nlp(obj):
         raise ProblemError("the CasADi peer does not support soft ranges")
     d, m = obj.d, obj.spline.n_ctrl
     lo, hi = obj.n_fixed_start, m - obj.n_fixed_end
-    x = ca.SX.sym("x", obj.n)
+    sym = ca.MX if mapped else ca.SX
+    x = sym.sym("x", obj.n)
     # all control points (m, d): the template's fixed rows around the free ones
     C = ca.vertcat(ca.DM(obj.template[:lo]), ca.reshape(x, d, -1).T, ca.DM(obj.template[hi:]))
     t, wq = obj.quad.t, obj.quad.w
+    Ns = len(t)
     Z = [ca.mtimes(ca.DM(_sparse(obj.spline.basis(t, nu))), C) for nu in range(3)]  # (Ns, d)
     weights = obj.cost.weights
-    J = 0
-    g, w_all, w0 = [], [], []
     closed = hasattr(obj.stage, "loop")
+    sample = _closed_sample(ca, obj) if closed else _tree_sample(ca, obj)
+    nw, start = 0, obj.x0.copy()
     if closed:
-        sample = _closed_sample(ca, obj)
-        q_start = obj.joint_states(obj.x0, t)[0]
         dep = obj.loop.dependent
-    for s in range(len(t)):
-        ys, yds, ydds = Z[0][s, :].T, Z[1][s, :].T, Z[2][s, :].T
-        if closed:
-            ws = ca.SX.sym(f"w{s}", dep.size)
-            u, h = sample(ys, ws, yds, ydds)
-            g.append(h)
-            w_all.append(ws)
-            w0.append(q_start[s, dep])
-        else:
-            u = inverse_dynamics_sx(ca, obj.model, ys, yds, ydds, obj.stage.tau_ext)
-        J = J + wq[s] * ca.dot(weights * u, u)
-    v = ca.vertcat(x, *w_all)
-    nw = sum(int(wi.numel()) for wi in w_all)
-    nlp = {"x": v, "f": J, "g": ca.vertcat(*g) if g else ca.SX.zeros(0)}
+        nw = Ns * dep.size
+        # the dependent joints at every node, as closed by our continuation at x0
+        start = np.concatenate([obj.x0, obj.joint_states(obj.x0, t)[0][:, dep].ravel()])
+    if mapped:
+        W = sym.sym("W", dep.size, Ns) if closed else None
+        ZT = [z.T for z in Z]  # (d, Ns)
+        out = sample.map(Ns)(ZT[0], W, ZT[1], ZT[2]) if closed else [sample.map(Ns)(*ZT)]
+        U = out[0]
+        J = ca.sum2(ca.sum1(ca.DM(weights) * U**2) * ca.DM(wq).T)
+        v = ca.vertcat(x, ca.vec(W)) if closed else x  # vec: node-major, as `start`
+        g = ca.vec(out[1]) if closed else ca.MX.zeros(0)
+    else:
+        J, gs, ws_all = 0, [], []
+        for s_ in range(Ns):
+            ys, yds, ydds = Z[0][s_, :].T, Z[1][s_, :].T, Z[2][s_, :].T
+            if closed:
+                ws = ca.SX.sym(f"w{s_}", dep.size)
+                u, h = sample(ys, ws, yds, ydds)
+                gs.append(h)
+                ws_all.append(ws)
+            else:
+                u = sample(ys, yds, ydds)
+            J = J + wq[s_] * ca.dot(weights * u, u)
+        v = ca.vertcat(x, *ws_all)
+        g = ca.vertcat(*gs) if gs else ca.SX.zeros(0)
+    nlp = {"x": v, "f": J, "g": g}
     lbx = np.concatenate([obj.lower, np.full(nw, -np.inf)])
     ubx = np.concatenate([obj.upper, np.full(nw, np.inf)])
-    start = np.concatenate([obj.x0, *w0]) if w0 else obj.x0.copy()
-    ng = int(nlp["g"].numel())
-    return nlp, lbx, ubx, start, ng
+    return nlp, lbx, ubx, start, int(g.numel())
 
 
 def solve(obj, codegen: bool = False, eval_repeats: int = 20) -> PeerRun:
     """Build and solve the problem of ``obj`` with IPOPT; see :class:`PeerRun`.
 
-    With ``codegen`` the NLP's functions are generated as C and compiled (CasADi's JIT
-    through the system compiler, -O1) before the solve; the compile counts as set-up.
+    With ``codegen`` the NLP's functions (of the mapped form, see :func:`build_nlp`) are
+    generated as C and compiled (CasADi's JIT through the system compiler, -O1) before
+    the solve; the compile counts as set-up.  Without it, the expanded SX graph runs in
+    CasADi's virtual machine.
     """
     ca = _casadi()
     t0 = time.perf_counter()
-    nlp, lbx, ubx, start, ng = build_nlp(obj)
+    nlp, lbx, ubx, start, ng = build_nlp(obj, mapped=codegen)
     opts = {
         "ipopt.tol": IPOPT_TOL,
         "ipopt.print_level": 0,

@@ -56,6 +56,24 @@ def test_symbolic_closed_chain_sample_gives_our_torques(name):
     np.testing.assert_allclose(u, ours, rtol=1e-9, atol=1e-9 * np.abs(ours).max())
 
 
+@pytest.mark.parametrize("name", ["two_link", "closed_chain"])
+def test_mapped_and_expanded_transcriptions_agree_with_ours(name):
+    """The mapped form (generated code) and the expanded SX graph are the same NLP: the
+    same f, ∇f and constraints at the start, and f equals our J there."""
+    obj = build(load_problem(name))
+    vals = []
+    for mapped in (False, True):
+        nlp, lbx, ubx, start, ng = casadi_peer.build_nlp(obj, mapped=mapped)
+        f = ca.Function("f", [nlp["x"]], [nlp["f"], ca.gradient(nlp["f"], nlp["x"]), nlp["g"]])
+        vals.append([np.asarray(v).ravel() for v in f(start)])
+        assert lbx.shape == ubx.shape == start.shape
+    for a, b in zip(*vals, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    assert vals[0][0][0] == pytest.approx(obj.fun(obj.x0), rel=1e-12)
+    if name == "closed_chain":  # the start closes the loops at every node
+        assert np.abs(vals[0][2]).max() < 1e-12
+
+
 def test_ipopt_reaches_our_newton_cost_on_the_two_link():
     import solvers
 
