@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dynamics import fast
+from dynamics.assembly import assemble_banded
 from dynamics.bspline import ClampedBSpline, Quadrature
 from models.errors import LoopClosureError, ProblemError
 from models.model import Model
@@ -225,6 +226,7 @@ class TrajectoryObjective:
         L = (k + 1) * d
         eye = np.eye(d)
         self._Z = np.einsum("sal,jc->sajlc", bl, eye).reshape(len(first), 3 * d, L)
+        self._b = np.ascontiguousarray(bl)  # the same map, unexpanded (dynamics.assembly)
         self._wZ = quad.w[:, None, None] * self._Z
         self._cols = cols
         # scatter indices: gradient into (m·d,), Hessian lower band into (L, m·d)
@@ -268,6 +270,9 @@ class TrajectoryObjective:
 
     # the last loop-closure failure met (a reason for a run that ends non-finite)
     infeasible: str = ""
+    # assemble ∇J and ∇²J with the compiled kernel; False runs the plain numpy path (the
+    # reference the kernel is tested against)
+    fast_assembly: bool = True
 
     def fun(self, x) -> float:
         """J(x); +inf where a loop closure fails (the line search then backtracks; the
@@ -330,15 +335,21 @@ class TrajectoryObjective:
             self.infeasible = str(e)
             nan = np.full(self.n, np.nan)
             return np.inf, nan, BandedHessian(np.full((self.bandwidth + 1, self.n), np.nan))
-        Ju = du @ self._Z  # (Ns, nu, L)
         phi, dphi = self.terminal_penalty(x)
-        g = self._gradient(Ju, lam, dphi)
-        # local (k+1)d blocks, weighted: Juᵀ ℓ'' Ju + Zᵀ (Σ λ_k ∂²u_k) Z
-        local = np.swapaxes(Ju, 1, 2) @ (curv[:, :, None] * Ju) * self.quad.w[:, None, None]
-        if not gauss_newton:
-            local += np.swapaxes(self._wZ, 1, 2) @ Hc @ self._Z
-        local = local[:, self._lower[0], self._lower[1]]
-        ab = np.bincount(self._hidx.ravel(), local.ravel(), minlength=self._L * m * d)
+        if self.fast_assembly:  # the same sums, compiled (dynamics.assembly)
+            G, ab = assemble_banded(du, self._b, self.quad.w, lam, curv,
+                                    None if gauss_newton else Hc, d, self._gidx, self._hidx,
+                                    m * d, self._L * m * d)  # fmt: skip
+            g = (G + dphi)[self.n_fixed_start * d : (m - self.n_fixed_end) * d]
+        else:
+            Ju = du @ self._Z  # (Ns, nu, L)
+            g = self._gradient(Ju, lam, dphi)
+            # local (k+1)d blocks, weighted: Juᵀ ℓ'' Ju + Zᵀ (Σ λ_k ∂²u_k) Z
+            local = np.swapaxes(Ju, 1, 2) @ (curv[:, :, None] * Ju) * self.quad.w[:, None, None]
+            if not gauss_newton:
+                local += np.swapaxes(self._wZ, 1, 2) @ Hc @ self._Z
+            local = local[:, self._lower[0], self._lower[1]]
+            ab = np.bincount(self._hidx.ravel(), local.ravel(), minlength=self._L * m * d)
         ab = ab.reshape(self._L, m * d)
         if self.terminal is not None:  # ∇²Φ = P ⊗ I_d, on the last two control points
             P = self.terminal[4]

@@ -22,7 +22,7 @@ file format, with every key (optional ones marked):
 
     [spline]
     control_points = 9            # per joint, fixed ones included
-    degree = 3                    # optional, default 3 (cubic)
+    degree = 3                    # optional, default 3 (cubic); at least 2 (q̈ is needed)
     fix_acceleration = false      # optional: also fix q̈ = 0 at both ends
 
     [quadrature]                  # optional
@@ -487,6 +487,12 @@ def build(problem: Problem, threads: int | None = None):
         raise ProblemError(
             f"{where}: key 'spline.control_points': got {m}, expected an integer in "
             f"(degree, {MAX_CONTROL_POINTS}]"
+        )
+    # the torques need q̈ (eqs. 22–25): a degree-1 spline has none (scipy raised ValueError)
+    if isinstance(problem.degree, int | np.integer) and problem.degree < 2:
+        raise ProblemError(
+            f"{where}: key 'spline.degree': got {problem.degree}, expected an integer >= 2 "
+            "(the torques need joint accelerations)"
         )
     try:
         spline = ClampedBSpline.uniform(problem.control_points, problem.degree, problem.t_f)

@@ -208,3 +208,35 @@ def test_single_pass_weighted_second_order_equals_two_passes(two_link):
     one = fast.second_order_weighted(two_link.model, q, qd, qdd, w, ext)
     for a, b in zip(one, two, strict=True):
         assert_rel(a, b, 1e-13)
+
+
+@pytest.mark.parametrize(
+    "name, changes",
+    [
+        ("two_link", {}),
+        ("two_link", {"degree": 5, "control_points": 11, "fix_acceleration": True}),
+        ("two_link", {"degree": 2, "control_points": 6}),
+        ("two_link", {"terminal": (50.0, 5.0), "torque_limits": {"shoulder": 8.0}}),
+        ("closed_chain", {}),
+        ("rower_ranges", {}),  # soft ranges: curvature varies by sample and output
+    ],
+)
+@pytest.mark.parametrize("gauss_newton", [False, True])
+def test_compiled_assembly_equals_the_plain_numpy_path(name, changes, gauss_newton):
+    """dynamics.assembly gives the plain path's J, ∇J and band to rounding."""
+    obj = build(load_problem(name).replace(**changes))
+    x = obj.x0 + 0.01 * np.random.default_rng(5).standard_normal(obj.n)
+    obj.fast_assembly = False
+    J0, g0, H0 = obj.hess(x, gauss_newton=gauss_newton)
+    obj.fast_assembly = True
+    J1, g1, H1 = obj.hess(x, gauss_newton=gauss_newton)
+    assert J1 == J0
+    assert_rel(g1, g0, 1e-13, atol=1e-13 * np.abs(g0).max(), batched=False, what="∇J")
+    assert_rel(H1.ab, H0.ab, 1e-13, atol=1e-13 * np.abs(H0.ab).max(), batched=False, what="∇²J")
+
+
+def test_a_degree_one_spline_is_refused_naming_the_key(two_link):
+    """A linear spline has no q̈, which the torques need (found by the assembly test: it
+    raised scipy's ValueError)."""
+    with pytest.raises(models.ProblemError, match=r"key 'spline.degree': got 1, expected"):
+        build(two_link.problem.replace(degree=1, control_points=6))

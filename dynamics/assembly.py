@@ -1,0 +1,84 @@
+"""Compiled assembly of ∇J and the banded ∇²J from the per-sample stage derivatives (eq. 9).
+
+The plain path in :meth:`dynamics.objective.TrajectoryObjective.hess` forms each sample's
+(k+1)d × (k+1)d block with batched numpy products and scatters it with ``bincount``;
+this kernel does the same in one pass over the samples, using the structure of the
+spline map instead of its dense matrix: z = (y, ẏ, ÿ) at sample s is
+z[a·d + j] = Σ_l b[s, a, l] p[first_s + l, j], so with ∂u/∂z = D,
+
+    ∂u_k/∂p_{l,j} = Σ_a D[k, a·d + j] b[s, a, l],
+    (Zᵀ H Z)[(l, j), (l', j')] = Σ_{a, a'} b[s, a, l] H[a·d + j, a'·d + j'] b[s, a', l'].
+
+For the two-link (60 samples, 2 joints) the numpy assembly was 59.5 µs of a 208 µs
+Hessian and this kernel 37.7 µs in a first dense version (measured); the structured one
+here is tested equal to the plain path in tests/test_objective.py.
+
+Shapes: du (Ns, nu, 3d); b (Ns, 3, k+1); w, lam, curv (Ns,) / (Ns, nu); Hc (Ns, 3d, 3d).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+_opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
+
+
+@nb.njit(**_opts)
+def assemble(du, b, w, lam, curv, Hc, use_hc, d, gidx, hidx, g, ab):
+    """Add every sample's weighted gradient into g (m·d,) and its lower-band Hessian block
+    into ab (flat (L·m·d,) band storage), at the scatter indices of the objective.
+
+    ``use_hc`` False leaves out Σλ∂²u (the Gauss–Newton matrix).
+    """
+    Ns, nu, K = du.shape
+    nl = b.shape[2]
+    L = nl * d
+    Ju = np.empty((nu, L))
+    HZ = np.empty((K, L))
+    for s in range(Ns):
+        ws = w[s]
+        # Ju[k, l·d + j] = Σ_a du[k, a·d + j] b[a, l]
+        for k in range(nu):
+            for l in range(nl):
+                for j in range(d):
+                    acc = 0.0
+                    for a in range(3):
+                        acc += du[s, k, a * d + j] * b[s, a, l]
+                    Ju[k, l * d + j] = acc
+        for c in range(L):
+            acc = 0.0
+            for k in range(nu):
+                acc += lam[s, k] * Ju[k, c]
+            g[gidx[s, c]] += ws * acc
+        if use_hc:  # HZ[r, l'·d + j'] = Σ_a' Hc[r, a'·d + j'] b[a', l']
+            for r in range(K):
+                for l in range(nl):
+                    for j in range(d):
+                        acc = 0.0
+                        for a in range(3):
+                            acc += Hc[s, r, a * d + j] * b[s, a, l]
+                        HZ[r, l * d + j] = acc
+        c = 0
+        for i in range(L):
+            li, ji = i // d, i % d
+            for jj in range(i + 1):
+                acc = 0.0
+                for k in range(nu):
+                    acc += Ju[k, i] * curv[s, k] * Ju[k, jj]
+                if use_hc:
+                    for a in range(3):
+                        acc += b[s, a, li] * HZ[a * d + ji, jj]
+                ab[hidx[s, c]] += ws * acc
+                c += 1
+
+
+def assemble_banded(du, b, w, lam, curv, Hc, d: int, gidx, hidx, size_g: int, size_ab: int):
+    """(g (size_g,), ab (size_ab,)): :func:`assemble` into fresh zero arrays."""
+    g = np.zeros(size_g)
+    ab = np.zeros(size_ab)
+    use_hc = Hc is not None
+    H = Hc if use_hc else np.zeros((1, 1, 1))
+    assemble(np.ascontiguousarray(du), b, w, np.ascontiguousarray(lam),
+             np.ascontiguousarray(curv), H, use_hc, d, gidx, hidx, g, ab)  # fmt: skip
+    return g, ab
