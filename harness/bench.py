@@ -108,8 +108,6 @@ QUICK = Settings(
     repeats=3,
     min_time=0.2,
 )
-# The targets, as (comparison, bound): the ratio ours/peer (or a slope) must
-# satisfy ``ratio <= bound`` for "<=", ``ratio >= bound`` for ">=".
 NEWTON_STEPS = 5  # iterations of the timed Newton solves of the scaling curves
 
 
