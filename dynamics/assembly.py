@@ -24,6 +24,19 @@ import numpy as np
 _opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
 
 
+@nb.njit(inline="always", **_opts)
+def _times_b(X, b, d, out):
+    """out = X Z_s for one sample: out[r, l·d + j] = Σ_a X[r, a·d + j] b[a, l]."""
+    nl = b.shape[1]
+    for r in range(X.shape[0]):
+        for l in range(nl):
+            for j in range(d):
+                acc = 0.0
+                for a in range(3):
+                    acc += X[r, a * d + j] * b[a, l]
+                out[r, l * d + j] = acc
+
+
 @nb.njit(**_opts)
 def assemble(du, b, w, lam, curv, Hc, use_hc, d, gidx, hidx, g, ab):
     """Add every sample's weighted gradient into g (m·d,) and its lower-band Hessian block
@@ -38,27 +51,14 @@ def assemble(du, b, w, lam, curv, Hc, use_hc, d, gidx, hidx, g, ab):
     HZ = np.empty((K, L))
     for s in range(Ns):
         ws = w[s]
-        # Ju[k, l·d + j] = Σ_a du[k, a·d + j] b[a, l]
-        for k in range(nu):
-            for l in range(nl):
-                for j in range(d):
-                    acc = 0.0
-                    for a in range(3):
-                        acc += du[s, k, a * d + j] * b[s, a, l]
-                    Ju[k, l * d + j] = acc
+        _times_b(du[s], b[s], d, Ju)  # Ju = ∂u/∂p: du Z
         for c in range(L):
             acc = 0.0
             for k in range(nu):
                 acc += lam[s, k] * Ju[k, c]
             g[gidx[s, c]] += ws * acc
-        if use_hc:  # HZ[r, l'·d + j'] = Σ_a' Hc[r, a'·d + j'] b[a', l']
-            for r in range(K):
-                for l in range(nl):
-                    for j in range(d):
-                        acc = 0.0
-                        for a in range(3):
-                            acc += Hc[s, r, a * d + j] * b[s, a, l]
-                        HZ[r, l * d + j] = acc
+        if use_hc:
+            _times_b(Hc[s], b[s], d, HZ)  # HZ = Hc Z
         c = 0
         for i in range(L):
             li, ji = i // d, i % d

@@ -205,8 +205,27 @@ def machine() -> dict[str, str]:
             info[mod] = __import__(mod).__version__
         except ImportError:
             info[mod] = "not installed"
-    info["c compiler"] = shutil.which("cc") or shutil.which("gcc") or "none"
+    info["c compiler"] = c_compiler() or "none"
     return info
+
+
+def c_compiler() -> str | None:
+    """The C compiler CasADi's code generation would call, or None."""
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+def pinocchio_derivatives(pm, pd, q, qd, qdd) -> np.ndarray:
+    """Pinocchio's computeRNEADerivatives called per sample from Python, copying dtau_dq,
+    dtau_dv and M out: what a Python user of Pinocchio gets.  (T, n) arrays → (T, 3, n, n).
+    """
+    import pinocchio as pin
+
+    T, n = q.shape
+    out = np.empty((T, 3, n, n))
+    for t in range(T):
+        pin.computeRNEADerivatives(pm, pd, q[t], qd[t], qdd[t])
+        out[t, 0], out[t, 1], out[t, 2] = pd.dtau_dq, pd.dtau_dv, pd.M
+    return out
 
 
 def _build(name: str, **changes):
@@ -258,11 +277,11 @@ def _casadi_case(bench: Bench, s: Settings, name: str) -> None:
     add(Row("casadi", name, f"ours {best}", "end_to_end", t_setup + t_solve))
     variants = [("sx", False)] + ([("codegen", True)] if name in s.codegen else [])
     for label, cg in variants:
-        if cg and shutil.which("cc") is None and shutil.which("gcc") is None:
+        if cg and c_compiler() is None:
             add(Row("casadi", name, "casadi codegen", "setup", note="no C compiler"))
             continue
         bench.progress(f"casadi: {name} ({label})")
-        peer = casadi_peer.solve(obj, codegen=cg, eval_repeats=s.repeats * 2)
+        peer = casadi_peer.solve(obj, codegen=cg)
         # the solves alone, ours and IPOPT's from the same start, in alternation
         (t_solve, t_peer_solve), n_solves = paired_medians(
             [functools.partial(_solve, obj, best), functools.partial(casadi_peer.solve_only, peer)],
@@ -344,13 +363,7 @@ def _pinocchio_case(bench: Bench, s: Settings, n: int, pin) -> None:
     rng = np.random.default_rng(0)
     q, qd, qdd, lam = (rng.uniform(-1, 1, (T, n)) for _ in range(4))
 
-    def pin_loop():
-        out = np.empty((T, 3, n, n))
-        for t in range(T):
-            pin.computeRNEADerivatives(pm, pd, q[t], qd[t], qdd[t])
-            out[t, 0], out[t, 1], out[t, 2] = pd.dtau_dq, pd.dtau_dv, pd.M
-        return out
-
+    pin_loop = functools.partial(pinocchio_derivatives, pm, pd, q, qd, qdd)
     # the two engines time the same quantity
     M = dynamics.inverse_dynamics_derivatives(model, q, qd, qdd, threads=1)[3]
     err = np.abs(pin_loop()[:, 2] - M).max() / np.abs(M).max()

@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 from harness import bench as benches
-from harness.cli import UsageError, arg, command
+from harness.cli import arg, command
 
 DEFAULT_OUT = Path("reports") / "bench"
 
@@ -176,11 +176,10 @@ def write_report(folder: Path, bench: benches.Bench, settings, quick: bool, wall
     ),
 )
 def _bench(args: argparse.Namespace) -> int:
+    from harness.reports import check_report_folder
+
     folder: Path = args.out
-    if folder.exists() and not args.force:
-        raise UsageError(f"report folder {folder} already exists; use --force to replace it")
-    if folder.exists() and not folder.is_dir():
-        raise UsageError(f"report folder {folder} exists and is not a folder")
+    check_report_folder(folder, args.force)
     settings = benches.QUICK if args.quick else benches.FULL
     sections = tuple(args.section) if args.section else benches.SECTIONS
     t0 = time.perf_counter()

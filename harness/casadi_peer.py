@@ -200,10 +200,10 @@ class PeerRun:
         status: IPOPT's return status.
         success: IPOPT's own success flag.
         x: (N,) the free control points found.
-        eval_s: median of one gradient-plus-Hessian evaluation (grad f, constraint
-            Jacobian and Hessian of the Lagrangian: what IPOPT evaluates per iteration), s;
-            ``evaluate()`` performs one, at the solution.
         n_variables, n_constraints: the NLP's sizes.
+        evaluate: ``evaluate()`` performs one gradient-plus-Hessian evaluation at the
+            solution (∇f, the constraint Jacobian and the Hessian of the Lagrangian: what
+            IPOPT evaluates per iteration); the bench times it against ours.
     """
 
     setup_s: float
@@ -213,7 +213,6 @@ class PeerRun:
     status: str
     success: bool
     x: np.ndarray
-    eval_s: float
     n_variables: int
     n_constraints: int
     solver: object = field(default=None, repr=False)
@@ -292,7 +291,7 @@ def build_nlp(obj, mapped: bool = False):
     return nlp, lbx, ubx, start, int(g.numel())
 
 
-def solve(obj, codegen: bool = False, eval_repeats: int = 20) -> PeerRun:
+def solve(obj, codegen: bool = False) -> PeerRun:
     """Build and solve the problem of ``obj`` with IPOPT; see :class:`PeerRun`.
 
     With ``codegen`` the NLP's functions (of the mapped form, see :func:`build_nlp`) are
@@ -332,11 +331,6 @@ def solve(obj, codegen: bool = False, eval_repeats: int = 20) -> PeerRun:
             jac_g(xs, [])
         hess_l(xs, [], 1.0, lam)
 
-    times = []
-    for _ in range(eval_repeats):
-        t1 = time.perf_counter()
-        evaluate()
-        times.append(time.perf_counter() - t1)
     return PeerRun(
         setup_s=setup,
         solve_s=solve_s,
@@ -345,7 +339,6 @@ def solve(obj, codegen: bool = False, eval_repeats: int = 20) -> PeerRun:
         status=str(stats["return_status"]),
         success=bool(stats["success"]),
         x=xs[: obj.n],
-        eval_s=float(np.median(times)),
         n_variables=int(xs.size),
         n_constraints=ng,
         solver=solver,

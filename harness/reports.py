@@ -90,6 +90,16 @@ class ReportExistsError(LieNewtonError):
     """The report folder already exists and ``force`` was not given."""
 
 
+def check_report_folder(folder: Path, force: bool) -> None:
+    """ReportExistsError if ``folder`` exists and ``force`` is false, or is not a folder."""
+    if folder.exists() and not force:
+        raise ReportExistsError(
+            f"report folder {folder} already exists; use --force (force=True) to overwrite it"
+        )
+    if folder.exists() and not folder.is_dir():
+        raise ReportExistsError(f"report folder {folder} exists and is not a folder")
+
+
 # --------------------------------------------------------------------------- atomic files
 
 
@@ -761,13 +771,7 @@ class ReportWriter:
         self._check_folder()
 
     def _check_folder(self) -> None:
-        if self.folder.exists() and not self.force:
-            raise ReportExistsError(
-                f"report folder {self.folder} already exists; use --force (force=True) "
-                "to overwrite it"
-            )
-        if self.folder.exists() and not self.folder.is_dir():
-            raise ReportExistsError(f"report folder {self.folder} exists and is not a folder")
+        check_report_folder(self.folder, self.force)
 
     def add(self, problem: ProblemReport) -> ProblemReport:
         """Add one problem (sections appear in the order added)."""

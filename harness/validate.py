@@ -181,9 +181,12 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
         raise ProblemError(
             f"torque_time: got {torque_time!r}, expected 'midpoint', 'start' or 'stage'"
         )
-    # u on a half-step grid covers every time any mode reads: t_k, t_k + dt/2 and t_k + dt
+    # the times u is read at, on the half-step grid: every point for "stage" (t_k, t_k + dt/2,
+    # t_k + dt), else one per step (t_k or t_k + dt/2), so tau[k] is step k's torque
+    offset = {"start": 0, "midpoint": 1}.get(torque_time)
     half = np.arange(2 * steps + 1) * (timestep / 2)
-    tau = obj.torques(x, half)  # u: what the joints must supply, τ_ext already counted
+    times = half if offset is None else half[offset : 2 * steps : 2]
+    tau = obj.torques(x, times)  # u: what the joints must supply, τ_ext already counted
     # motors take u/gear through ctrl; joints without a motor take u through qfrc_applied
     motor = {a.joint: (i, a.gear) for i, a in enumerate(obj.model.actuators)}
     ext = _external(obj)
@@ -211,7 +214,6 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
     d.qvel[:] = 0.0
     q_sim = np.empty_like(q_plan)
     q_sim[0] = d.qpos
-    offset = {"start": 0, "midpoint": 1}.get(torque_time)
     if torque_time == "stage":
         # MuJoCo calls the control callback in each RK4 stage with d.time at the stage's
         # time (t_k, t_k + dt/2 twice, t_k + dt; checked in tests/test_validate.py).  The
@@ -224,7 +226,7 @@ def replay(obj, x, timestep: float = DEFAULT_TIMESTEP, torque_time: str = "midpo
     try:
         for k in range(steps):
             if offset is not None:
-                apply(d, tau[2 * k + offset])
+                apply(d, tau[k])
             mujoco.mj_step(m, d)
             q_sim[k + 1] = d.qpos
     finally:

@@ -79,7 +79,7 @@ def test_ipopt_reaches_our_newton_cost_on_the_two_link():
 
     obj = build(load_problem("two_link"))
     ours = solvers.minimize(obj, method="newton", tol=1e-2)
-    peer = casadi_peer.solve(obj, eval_repeats=2)
+    peer = casadi_peer.solve(obj)
     assert peer.success, peer.status
     assert peer.cost == pytest.approx(ours.fun, rel=1e-6)
     # the same problem: its optimum is a stationary point of ours

@@ -24,6 +24,7 @@ import pytest
 
 import dynamics
 import models
+from harness.bench import pinocchio_derivatives
 from randmodels import chain_xml
 
 pin = pytest.importorskip("pinocchio")
@@ -51,16 +52,6 @@ def pin_floor_model(tmp_path_factory):
     return pin.buildModelFromMJCF(str(path))
 
 
-def _pin_loop(pm, pd, q, qd, qdd):
-    out = np.empty((q.shape[0], 3, q.shape[1], q.shape[1]))
-    for t in range(q.shape[0]):
-        pin.computeRNEADerivatives(pm, pd, q[t], qd[t], qdd[t])
-        out[t, 0] = pd.dtau_dq
-        out[t, 1] = pd.dtau_dv
-        out[t, 2] = pd.M
-    return out
-
-
 def _fd_first(model, q, qd, qdd):
     """(T, n, 3n) by central differences, one batched call."""
     T_, n = q.shape
@@ -79,7 +70,7 @@ GROUP = "dynamics 7-DOF T=256"
 def test_pin_loop(benchmark, chain):
     _, pm, (q, qd, qdd, _) = chain
     pd = pm.createData()
-    out = benchmark(_pin_loop, pm, pd, q, qd, qdd)
+    out = benchmark(pinocchio_derivatives, pm, pd, q, qd, qdd)
     ours = dynamics.inverse_dynamics_derivatives(chain[0], q, qd, qdd)
     # the two engines agree on what is being timed
     assert np.abs(out[:, 2] - ours[3]).max() < 1e-9 * np.abs(ours[3]).max()

@@ -14,6 +14,7 @@ import dynamics
 import models
 import solvers
 from harness import casadi_peer
+from harness.bench import pinocchio_derivatives
 from models.chains import chain_xml
 from models.problem import build, load_problem
 
@@ -27,7 +28,7 @@ T = 256
 def two_link():
     obj = build(load_problem("two_link"), threads=1)
     ref = solvers.minimize(obj, method="newton")
-    peer = casadi_peer.solve(obj, eval_repeats=1)
+    peer = casadi_peer.solve(obj)
     assert peer.cost == pytest.approx(ref.fun, rel=1e-6)
     return obj, ref, peer
 
@@ -83,18 +84,10 @@ def chain(request, tmp_path_factory):
     return models.load_mjcf(xml), pin.buildModelFromMJCF(str(path)), states
 
 
-def _pin_loop(pm, pd, q, qd, qdd):
-    out = np.empty((q.shape[0], 3, q.shape[1], q.shape[1]))
-    for t in range(q.shape[0]):
-        pin.computeRNEADerivatives(pm, pd, q[t], qd[t], qdd[t])
-        out[t, 0], out[t, 1], out[t, 2] = pd.dtau_dq, pd.dtau_dv, pd.M
-    return out
-
-
 @pytest.mark.benchmark(group=GROUP_PIN)
 def test_pin_chain(benchmark, chain):
     model, pm, (q, qd, qdd, _) = chain
-    out = benchmark(_pin_loop, pm, pm.createData(), q, qd, qdd)
+    out = benchmark(pinocchio_derivatives, pm, pm.createData(), q, qd, qdd)
     _, dq, dqd, M = dynamics.inverse_dynamics_derivatives(model, q, qd, qdd)
     scale = np.abs(M).max()
     assert np.abs(out[:, 2] - M).max() < 1e-9 * scale
