@@ -9,11 +9,12 @@ from models.errors import (
     ProblemError,
 )
 from models.mjcf import from_mjmodel, load_mjcf
-from models.model import Actuator, Body, Equality, Model
+from models.model import Actuator, Body, Coupling, Equality, Model, Tendon
 
 __all__ = [
     "Actuator",
     "Body",
+    "Coupling",
     "Equality",
     "InputError",
     "LieNewtonError",
@@ -21,6 +22,7 @@ __all__ = [
     "Model",
     "ModelError",
     "ProblemError",
+    "Tendon",
     "bundled_models",
     "bundled_names",
     "bundled_path",

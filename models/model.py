@@ -20,6 +20,7 @@ The model holds data only; algorithms are plain functions in ``dynamics``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,19 +76,97 @@ class Equality:
 
 @dataclass(frozen=True)
 class Actuator:
-    """A joint motor: the joint receives ``gear * ctrl``.
+    """A MuJoCo actuator with a constant moment arm (joint or fixed-tendon transmission).
+
+    The optimised quantity is the actuator *force* f (MuJoCo's ``actuator_force``); the
+    joints receive τ = f · moment.  MuJoCo's force law without activation dynamics is
+    f = gain · ctrl + bias[0] + bias[1] · L + bias[2] · L̇, with L = moment · q the
+    actuator length (``actuator_length``), so ctrl = (f − bias(q, q̇)) / gain.
 
     Attributes:
         name: MJCF name ("" if unnamed).
-        joint: index of the driven joint frame.
-        gear: transmission gear (MuJoCo's ``gear[0]``).
+        joint: index of the driven joint frame (joint transmission), -1 for a tendon.
+        gear: MuJoCo's ``gear[0]``.
         ctrlrange: (2,) control range, or (-inf, inf) if unlimited.
+        moment: (n,) constant moment arm ∂L/∂q: gear · e_joint, or gear · the fixed
+            tendon's coefficients.
+        gain: ``gainprm[0]`` (fixed gain).
+        bias: (3,) ``biasprm[:3]`` (affine bias; zeros for biastype none).
+        forcerange: (2,) force range, or (-inf, inf) if unlimited.
+        kind: "motor" (gain, no bias), "position" (bias (0, −kp, 0) with gain kp),
+            "velocity" (bias (0, 0, −kv) with gain kv) or "general" (any other affine law).
+        tendon: the fixed tendon's name for a tendon transmission, else "".
     """
 
     name: str
     joint: int
     gear: float
     ctrlrange: np.ndarray
+    moment: np.ndarray | None = None
+    gain: float = 1.0
+    bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    forcerange: np.ndarray = field(default_factory=lambda: np.array([-np.inf, np.inf]))
+    kind: str = "motor"
+    tendon: str = ""
+
+    @property
+    def has_bias(self) -> bool:
+        """True when the force depends on the state (a servo: position, velocity, general)."""
+        return bool(np.any(np.asarray(self.bias) != 0))
+
+
+@dataclass(frozen=True)
+class Tendon:
+    """A fixed tendon: length L = coef · q (MuJoCo's ``<tendon><fixed>``).
+
+    Attributes:
+        name: MJCF name ("" if unnamed).
+        coef: (n,) coefficient of every joint (0 where the tendon does not pass).
+        length0: MuJoCo's ``tendon_length0``, L at qpos0.
+    """
+
+    name: str
+    coef: np.ndarray
+    length0: float
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """A scalar holonomic coupling aᵀq − a0 = Σ_i poly[i] (bᵀq − b0)^i (i = 0 … 4).
+
+    MuJoCo's ``<equality><joint>`` (a = e_joint1, a0 = qpos0 of joint1, b = e_joint2,
+    b0 = qpos0 of joint2; b = 0 without joint2, which locks joint1 at a0 + poly[0]) and
+    ``<equality><tendon>`` on fixed tendons (a, b their coefficients, a0, b0 their
+    ``tendon_length0``); also a problem's ``[hold]`` (type "hold", a = e_joint,
+    a0 = the held value, b = 0, poly = 0).
+
+    Attributes:
+        name: MJCF name, or the held joint's name.
+        type: "joint", "tendon" or "hold".
+        a, b: (n,) the two linear forms.
+        a0, b0: their offsets.
+        poly: (5,) polynomial coefficients (MuJoCo's ``polycoef``).
+        element1, element2: names of joint1/joint2 or tendon1/tendon2 ("" if absent).
+        active: MuJoCo's ``eq_active0``.
+        solref: (2,) MuJoCo's solver reference, used only by the replay.
+    """
+
+    name: str
+    type: str
+    a: np.ndarray
+    a0: float
+    b: np.ndarray
+    b0: float
+    poly: np.ndarray
+    element1: str = ""
+    element2: str = ""
+    active: bool = True
+    solref: np.ndarray = field(default_factory=lambda: np.array([0.02, 1.0]))
+
+    @property
+    def linear(self) -> bool:
+        """True when poly[2:] vanish, so that the coupling is a linear constraint on q."""
+        return bool(np.all(np.asarray(self.poly)[2:] == 0))
 
 
 def _frozen(a, dtype=float) -> np.ndarray:
@@ -115,7 +194,11 @@ class Model:
         limited: (n,) whether the joint range is enforced.
         bodies: bodies on the tree (index 0 is the world).
         equalities: equality constraints (loop closures).
-        actuators: joint motors.
+        actuators: actuators with constant moment arms (joint or fixed-tendon).
+        tendons: fixed tendons.
+        couplings: joint and tendon equalities (polynomial couplings of joints).
+        ignored: one line per thing of the file that the plan leaves out on purpose
+            (inactive equalities, frictionloss with ``ignore``, …), for reports.
         keyframes: (name, (n,) qpos) pairs from the MJCF.
         name: model name.
         source: file the model came from, if any.
@@ -139,6 +222,9 @@ class Model:
     bodies: tuple[Body, ...] = ()
     equalities: tuple[Equality, ...] = ()
     actuators: tuple[Actuator, ...] = ()
+    tendons: tuple[Tendon, ...] = ()
+    couplings: tuple[Coupling, ...] = ()
+    ignored: tuple[str, ...] = ()
     keyframes: tuple[tuple[str, np.ndarray], ...] = ()
     name: str = "model"
     source: str | None = None
@@ -206,6 +292,14 @@ class Model:
                 raise ModelError(
                     f"{where}: inertia of joint frame {name!r} is not positive semidefinite"
                 )
+        acts = []
+        for a in self.actuators:
+            if a.moment is None:  # a joint motor built by hand: moment = gear · e_joint
+                mom = np.zeros(n)
+                mom[a.joint] = a.gear
+                a = dataclasses.replace(a, moment=mom)
+            acts.append(a)
+        set_("actuators", tuple(acts))
         children = [[] for _ in range(n)]
         for k in range(n):
             if self.parent[k] >= 0:
@@ -238,6 +332,21 @@ class Model:
                 return i
         names = [b.name for b in self.bodies]
         raise ModelError(f"model {self.name!r}: no body named {name!r}; bodies are {names}")
+
+    @property
+    def actuator_moments(self) -> np.ndarray:
+        """(na, n) moment arms of every actuator: the joints receive τ = Aᵀ f."""
+        if not self.actuators:
+            return np.zeros((0, self.n))
+        return np.stack([np.asarray(a.moment, dtype=float) for a in self.actuators])
+
+    def actuator_index(self, name: str) -> int:
+        """Index of the actuator called ``name``; ModelError naming the choices if absent."""
+        for i, a in enumerate(self.actuators):
+            if a.name == name:
+                return i
+        names = [a.name for a in self.actuators]
+        raise ModelError(f"model {self.name!r}: no actuator named {name!r}; actuators are {names}")
 
     def subtree_mask(self) -> np.ndarray:
         """(n, n) bool, ``[j, k]`` true when frame k is j or a descendant of j."""
