@@ -14,13 +14,23 @@ which is MuJoCo's ``qfrc_inverse`` (plus the external torque term).
 
 from __future__ import annotations
 
-import numpy as np
+# Before anything imports numba, which reads NUMBA_CACHE_DIR once: a per-user cache folder
+# unless the user has chosen one (see dynamics.compiled for why that is safe).
+from dynamics import compiled
 
-from dynamics import fast, reference
-from dynamics._validate import check_state
-from models.model import Model
+compiled.configure_cache()
+
+import importlib  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from dynamics import reference  # noqa: E402
+from dynamics._validate import check_state  # noqa: E402
+from models.model import Model  # noqa: E402
 
 __all__ = [
+    "compiled",
     "fast",
     "inverse_dynamics",
     "inverse_dynamics_contraction",
@@ -29,6 +39,20 @@ __all__ = [
     "inverse_dynamics_second_order",
     "reference",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """``dynamics.fast``, imported on first use: it imports numba (about 0.4 s), which
+    ``import dynamics`` (and so ``lienewton --help``) should not pay for."""
+    if name == "fast":
+        return importlib.import_module("dynamics.fast")
+    raise AttributeError(f"module 'dynamics' has no attribute {name!r}")
+
+
+def _fast():
+    from dynamics import fast
+
+    return fast
 
 
 def _squeeze(single: bool, *arrays):
@@ -44,12 +68,13 @@ def inverse_dynamics(model: Model, q, qd, qdd, tau_ext=None, *, threads: int | N
         q, qd, qdd: (T, n) or (n,) joint positions, velocities, accelerations.
         tau_ext: optional (T, n) or (n,) external joint torques (they help,
             so they are subtracted).
-        threads: compiled-kernel threads; None uses numba's default.
+        threads: compiled-kernel threads; None: one, or ``$LIENEWTON_THREADS``
+            (:func:`dynamics.compiled.default_threads`).
     Returns:
         tau: same shape as q.
     """
     (q, qd, qdd, tau_ext), single = check_state(model, q=q, qd=qd, qdd=qdd, tau_ext=tau_ext)
-    return _squeeze(single, fast.inverse_dynamics(model, q, qd, qdd, tau_ext, threads=threads))
+    return _squeeze(single, _fast().inverse_dynamics(model, q, qd, qdd, tau_ext, threads=threads))
 
 
 def inverse_dynamics_derivatives(model: Model, q, qd, qdd, tau_ext=None, *, threads=None):
@@ -60,7 +85,7 @@ def inverse_dynamics_derivatives(model: Model, q, qd, qdd, tau_ext=None, *, thre
         ``[t, k, j] = ∂τ_k/∂x_j``.  ``dtau_dqdd`` is the mass matrix.
     """
     (q, qd, qdd, tau_ext), single = check_state(model, q=q, qd=qd, qdd=qdd, tau_ext=tau_ext)
-    out = fast.inverse_dynamics_derivatives(model, q, qd, qdd, tau_ext, threads=threads)
+    out = _fast().inverse_dynamics_derivatives(model, q, qd, qdd, tau_ext, threads=threads)
     return _squeeze(single, *out)
 
 
@@ -72,7 +97,7 @@ def inverse_dynamics_hessian(model: Model, q, qd, qdd, *, threads=None) -> np.nd
         Prefer :func:`inverse_dynamics_contraction`, which never builds it.
     """
     (q, qd, qdd), single = check_state(model, q=q, qd=qd, qdd=qdd)
-    return _squeeze(single, fast.inverse_dynamics_hessian(model, q, qd, qdd, threads=threads))
+    return _squeeze(single, _fast().inverse_dynamics_hessian(model, q, qd, qdd, threads=threads))
 
 
 def inverse_dynamics_contraction(model: Model, q, qd, qdd, lam, *, threads=None) -> np.ndarray:
@@ -87,7 +112,7 @@ def inverse_dynamics_contraction(model: Model, q, qd, qdd, lam, *, threads=None)
         (T, 3n, 3n) symmetric, x = (q, q̇, q̈).
     """
     (q, qd, qdd, lam), single = check_state(model, q=q, qd=qd, qdd=qdd, lam=lam)
-    return _squeeze(single, fast.second_order(model, q, qd, qdd, lam, threads=threads)[2])
+    return _squeeze(single, _fast().second_order(model, q, qd, qdd, lam, threads=threads)[2])
 
 
 def inverse_dynamics_second_order(model: Model, q, qd, qdd, lam, tau_ext=None, *, threads=None):
@@ -99,5 +124,5 @@ def inverse_dynamics_second_order(model: Model, q, qd, qdd, lam, tau_ext=None, *
     (q, qd, qdd, lam, tau_ext), single = check_state(
         model, q=q, qd=qd, qdd=qdd, lam=lam, tau_ext=tau_ext
     )
-    out = fast.second_order(model, q, qd, qdd, lam, tau_ext, threads=threads)
+    out = _fast().second_order(model, q, qd, qdd, lam, tau_ext, threads=threads)
     return _squeeze(single, *out)

@@ -18,6 +18,13 @@ which is the paper's τ_u, τ_v split when the independent joints are actuated
 The split minimises only Σ w_k u_k²: a soft-limit penalty added to the cost is not
 minimised by it.
 
+The actuation is either an index array of the actuated joints (u are joint torques, the
+rows of G picked) or a constant (na, n) moment matrix A of actuator forces u, with joint
+torques Aᵀu (gears, fixed-tendon transmissions): then G_a = A G, dG_a = A dG, and the
+adjoint's ∂s/∂G gets Aᵀ(·) where the index path scatters into the actuated rows.  An index
+array j is the moment matrix with rows e_j; it keeps its own code path, so that results
+for it stay bit-for-bit what they were.
+
 Shapes: G (T, n, d), tau_r (T, n); u (T, na).
 """
 
@@ -32,7 +39,8 @@ def distribute(G, tau_r, actuated, weights) -> np.ndarray:
     Args:
         G: (T, n, d) velocity map q̇ = G ẏ.
         tau_r: (T, n) reduced-system torques (external torques already subtracted).
-        actuated: (na,) indices of the actuated joints, na ≥ d.
+        actuated: (na,) indices of the actuated joints, or an (na, n) moment matrix A;
+            na ≥ d.
         weights: (na,) positive weights w of Σ w_k u_k².
     Returns:
         u (T, na).
@@ -43,18 +51,31 @@ def distribute(G, tau_r, actuated, weights) -> np.ndarray:
 class Split:
     """The split u = Ŵ⁻¹ M φ⁻¹ τ_e at every sample, with its first and second variations.
 
-    M = G_a, φ = Mᵀ Ŵ⁻¹ M, τ_e = Gᵀ τ_r; b = φ⁻¹ τ_e, so u = Ŵ⁻¹ M b (eqs. 64–73, with
-    eq. 75 corrected as in ERRATA.md: the derivatives here are taken of this closed
-    form, not of the print).
+    M = G_a (= A G for a moment matrix A), φ = Mᵀ Ŵ⁻¹ M, τ_e = Gᵀ τ_r; b = φ⁻¹ τ_e, so
+    u = Ŵ⁻¹ M b (eqs. 64–73, with eq. 75 corrected as in ERRATA.md: the derivatives here
+    are taken of this closed form, not of the print).
 
     Args:
-        G: (T, n, d); tau_r: (T, n); actuated: (na,); weights: (na,).
+        G: (T, n, d); tau_r: (T, n); actuated: (na,) joint indices or (na, n) moment
+            matrix A; weights: (na,).
+    Attributes:
+        moments: A (na, n), or None for an index array.
     """
 
     def __init__(self, G, tau_r, actuated, weights):
         self.G, self.tau_r, self.actuated = G, tau_r, np.asarray(actuated)
         self.winv = 1.0 / np.asarray(weights, dtype=float)
-        self.M = G[:, self.actuated]
+        if self.actuated.ndim == 2:
+            if self.actuated.shape[1] != G.shape[1]:
+                raise ValueError(
+                    f"moment matrix of shape {self.actuated.shape}: expected (na, "
+                    f"{G.shape[1]}), one column per joint"
+                )
+            self.moments = np.asarray(self.actuated, dtype=float)
+            self.M = self.moments @ G  # (na, n) @ (T, n, d) -> (T, na, d)
+        else:
+            self.moments = None
+            self.M = G[:, self.actuated]
         self.WM = self.winv[:, None] * self.M  # Ŵ⁻¹M (T, na, d)
         self.tau_e = np.einsum("tnd,tn->td", G, tau_r)
         self.phi_inv = np.linalg.inv(np.einsum("tad,a,tae->tde", self.M, self.winv, self.M))
@@ -69,7 +90,7 @@ class Split:
         Returns:
             du (T, K, na) and a state tuple for :meth:`second`.
         """
-        dM = dG[:, :, self.actuated]
+        dM = dG[:, :, self.actuated] if self.moments is None else self.moments @ dG
         dte = np.einsum("tknd,tn->tkd", dG, self.tau_r) + np.einsum("tnd,tkn->tkd", self.G, dtau)
         dphi = np.einsum("tkad,tae->tkde", dM, self.WM)
         dphi = dphi + np.swapaxes(dphi, -1, -2)
@@ -90,8 +111,12 @@ class Split:
         c = np.einsum("tde,tae,ta->td", self.phi_inv, self.M, a)
         r = self.winv * np.einsum("tad,td->ta", self.M, c)
         dsdG = np.einsum("tn,td->tnd", self.tau_r, c)
-        dsdG[:, self.actuated] += np.einsum("ta,td->tad", a - r, self.b)
-        dsdG[:, self.actuated] -= np.einsum("ta,td->tad", self.u, c)
+        if self.moments is None:
+            dsdG[:, self.actuated] += np.einsum("ta,td->tad", a - r, self.b)
+            dsdG[:, self.actuated] -= np.einsum("ta,td->tad", self.u, c)
+        else:  # ∂s/∂M = (a − r) bᵀ − u cᵀ, and M = A G: ∂s/∂G gets Aᵀ ∂s/∂M
+            dsdM = np.einsum("ta,td->tad", a - r, self.b) - np.einsum("ta,td->tad", self.u, c)
+            dsdG += self.moments.T @ dsdM
         return np.einsum("tnd,td->tn", self.G, c), dsdG, (a, c, r)
 
     def second(self, state, adj):

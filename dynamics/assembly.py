@@ -21,10 +21,13 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from dynamics.compiled import as_f64, as_i64
+
+# No ``inline="always"``: numba's IR inlining only slowed compilation (see dynamics/fast.py).
 _opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _times_b(X, b, d, out):
     """out = X Z_s for one sample: out[r, l·d + j] = Σ_a X[r, a·d + j] b[a, l]."""
     nl = b.shape[1]
@@ -74,11 +77,24 @@ def assemble(du, b, w, lam, curv, Hc, use_hc, d, gidx, hidx, g, ab):
 
 
 def assemble_banded(du, b, w, lam, curv, Hc, d: int, gidx, hidx, size_g: int, size_ab: int):
-    """(g (size_g,), ab (size_ab,)): :func:`assemble` into fresh zero arrays."""
+    """(g (size_g,), ab (size_ab,)): :func:`assemble` into fresh zero arrays.
+
+    Every array is normalised (:func:`dynamics.compiled.as_f64`), so :func:`assemble` has
+    the one specialisation :func:`warm_signatures` lists.
+    """
     g = np.zeros(size_g)
     ab = np.zeros(size_ab)
     use_hc = Hc is not None
-    H = Hc if use_hc else np.zeros((1, 1, 1))
-    assemble(np.ascontiguousarray(du), b, w, np.ascontiguousarray(lam),
-             np.ascontiguousarray(curv), H, use_hc, d, gidx, hidx, g, ab)  # fmt: skip
+    H = as_f64(Hc) if use_hc else np.zeros((1, 1, 1))
+    assemble(as_f64(du), as_f64(b), as_f64(w), as_f64(lam), as_f64(curv), H, bool(use_hc),
+             int(d), as_i64(gidx), as_i64(hidx), g, ab)  # fmt: skip
     return g, ab
+
+
+def warm_signatures() -> list[tuple]:
+    """(kernel, argument types) of the call :func:`assemble_banded` makes."""
+    f = lambda *shape: as_f64(np.zeros(shape))  # noqa: E731
+    i = lambda *shape: as_i64(np.zeros(shape, np.int64))  # noqa: E731
+    args = (f(1, 1, 3), f(1, 3, 2), f(1), f(1, 1), f(1, 1), f(1, 3, 3), True, 1, i(1, 2),
+            i(1, 3), f(2), f(3))  # fmt: skip
+    return [(assemble, tuple(nb.typeof(a) for a in args))]

@@ -57,16 +57,82 @@ class ClampedBSpline:
 
     @classmethod
     def from_knots(cls, knots, degree: int = DEFAULT_DEGREE) -> ClampedBSpline:
-        """Clamped basis on a given knot vector (ends repeated degree + 1 times)."""
+        """Clamped basis on a given knot vector (ends repeated degree + 1 times).
+
+        Args:
+            knots: (m + degree + 1,) non-decreasing, from 0 to t_f > 0, each end repeated
+                degree + 1 times; interior knots may be non-uniform (and repeated up to
+                degree times, which lowers the continuity there).
+            degree: polynomial degree k >= 1.
+        """
+        if not (isinstance(degree, int | np.integer) and degree >= 1):
+            raise ProblemError(f"spline degree: got {degree!r}, expected an integer >= 1")
         knots = np.asarray(knots, dtype=float)
-        k = degree
+        k = int(degree)
+        if not np.all(np.isfinite(knots)):
+            raise ProblemError("knots: expected finite times")
         if knots.ndim != 1 or knots.size < 2 * (k + 1) or np.any(np.diff(knots) < 0):
             raise ProblemError("knots: expected a non-decreasing vector of length >= 2(degree+1)")
         if np.any(knots[: k + 1] != knots[0]) or np.any(knots[-k - 1 :] != knots[-1]):
             raise ProblemError(f"knots: expected the end knots repeated degree + 1 = {k + 1} times")
         if knots[0] != 0 or not knots[-1] > 0:
             raise ProblemError("knots: expected to start at 0 and end at t_f > 0")
-        return cls(k, knots.size - k - 1, float(knots[-1]), knots)
+        inner = knots[k + 1 : -k - 1]
+        if inner.size and np.max(np.unique(inner, return_counts=True)[1]) > k:
+            raise ProblemError(f"knots: an interior knot repeats more than degree = {k} times")
+        return cls(k, knots.size - k - 1, float(knots[-1]), knots.copy())
+
+    def insert_knot(self, t_new: float, C) -> tuple[ClampedBSpline, np.ndarray]:
+        """Insert one knot without changing the curve (Boehm's algorithm).
+
+        With t_l <= t_new < t_{l+1}, the new control points are
+        Q_i = P_i (i <= l − k), Q_i = (1 − α_i) P_{i−1} + α_i P_i with
+        α_i = (t_new − t_i)/(t_{i+k} − t_i) (l − k < i <= l), and Q_i = P_{i−1} (i > l):
+        convex combinations of the old ones, so per-joint box bounds still hold.
+
+        Args:
+            t_new: the knot, strictly inside (0, t_f).
+            C: (m, d) control points (or (m,)).
+        Returns:
+            The basis with m + 1 control points (:meth:`from_knots`) and Q, (m + 1, d).
+        """
+        t_new = float(t_new)
+        if not 0.0 < t_new < self.t_f:
+            raise ProblemError(f"knot insertion: got t = {t_new!r}, expected 0 < t < t_f = "
+                               f"{self.t_f:g}")  # fmt: skip
+        P = np.asarray(C, dtype=float)
+        if P.shape[:1] != (self.n_ctrl,):
+            raise ProblemError(f"knot insertion: control points of shape {P.shape}, expected "
+                               f"({self.n_ctrl}, d)")  # fmt: skip
+        k, t = self.degree, self.knots
+        ell = int(np.searchsorted(t, t_new, side="right")) - 1
+        Q = np.empty((P.shape[0] + 1,) + P.shape[1:])
+        Q[: ell - k + 1] = P[: ell - k + 1]
+        Q[ell + 1 :] = P[ell:]
+        i = np.arange(ell - k + 1, ell + 1)
+        a = ((t_new - t[i]) / (t[i + k] - t[i])).reshape((-1,) + (1,) * (P.ndim - 1))
+        Q[i] = (1 - a) * P[i - 1] + a * P[i]
+        return ClampedBSpline.from_knots(np.insert(t, ell + 1, t_new), k), Q
+
+    def halve_spans(self, C) -> tuple[ClampedBSpline, np.ndarray]:
+        """Insert a knot at the midpoint of every non-empty span: S spans become 2S, the
+        control points m = S + k become 2S + k, and the curve is unchanged (exactly, up
+        to rounding: each insertion is a convex combination).
+
+        The finer space contains the coarser curve, so a minimum over it is no higher
+        (``harness.refine`` uses this to warm-start a finer level).  A uniform basis
+        stays uniform: its halved knots are :meth:`uniform` (2S + k) to rounding.
+
+        Args:
+            C: (m, d) control points.
+        Returns:
+            The refined basis and its (2S + k, d) control points.
+        """
+        spline, Q = self, np.asarray(C, dtype=float)
+        # last span first, so that the knots of the spans still to split do not move
+        for a, b in self.spans[::-1]:
+            spline, Q = spline.insert_knot(0.5 * (a + b), Q)
+        return spline, Q
 
     @property
     def spans(self) -> np.ndarray:

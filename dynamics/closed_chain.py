@@ -42,7 +42,9 @@ class ClosedChainTorques:
     Args:
         model: the tree with its loop-closing equalities.
         loop: the loop closures with the independent joints (the spline's joints).
-        actuated: (na,) joint indices of the actuated joints, in u's order; ⊇ independent.
+        actuated: (na,) joint indices of the actuated joints, in u's order; ⊇ independent;
+            or an (na, n) constant moment matrix A of actuator forces u (joint torques
+            Aᵀu: gears, fixed-tendon transmissions), passed to the split as G_a = A G.
         weights: (na,) Ŵ of the split (the cost's weights).
         tau_ext: (n,) constant external joint torques, or None.
         fast: compiled loop kernels; False runs the numpy reference path throughout.
@@ -56,7 +58,10 @@ class ClosedChainTorques:
     def __init__(self, model: Model, loop: LoopClosure, actuated, weights, tau_ext=None,
                  threads: int | None = None, fast: bool = True, ranges=None):  # fmt: skip
         self.model, self.loop = model, loop
-        self.actuated = np.asarray(actuated, dtype=np.int64)
+        actuated = np.asarray(actuated)
+        # an index array stays integer (the split's index path); a moment matrix is float
+        self.actuated = (actuated.astype(float) if actuated.ndim == 2
+                         else actuated.astype(np.int64))  # fmt: skip
         self.weights = np.asarray(weights, dtype=float)
         self.tau_ext = None if tau_ext is None else np.asarray(tau_ext, dtype=float)
         self.threads = threads
@@ -67,8 +72,8 @@ class ClosedChainTorques:
         self.range_mid, self.range_half = (lo + hi) / 2, (hi - lo) / 2
         if np.isin(self.ranged, loop.independent).any():
             raise ValueError("soft ranges are for dependent joints; bound independent ones")
-        self.n_torques = self.actuated.size
-        self.n_in, self.n_out = loop.independent.size, self.actuated.size + self.ranged.size
+        self.n_torques = len(self.actuated)
+        self.n_in, self.n_out = loop.independent.size, self.n_torques + self.ranged.size
         self.fast = fast
         loop.compiled().threads = threads
         self.derivs = LoopDerivatives(loop, fast=fast)

@@ -44,20 +44,24 @@ import weakref
 import numba as nb
 import numpy as np
 
+from dynamics.compiled import as_bool, as_f64, as_i64, resolve_threads
 from models.model import Model
 
+# No ``inline="always"`` on the small helpers: numba's own IR inlining doubled the compile
+# time of ``_sample`` (78 s against 36 s, measured under load) and LLVM inlines them anyway
+# (the kernels ran no slower without it).
 _opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
 
 
 # --- small 6-vector kernels (space-frame twists (ω, v), wrenches (m, f)) ------------
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _cross3(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _ad(x, y, out):
     """out = ad_x y = [x, y]."""
     w0, w1, w2 = _cross3(x[0], x[1], x[2], y[0], y[1], y[2])
@@ -67,7 +71,7 @@ def _ad(x, y, out):
     out[3], out[4], out[5] = u0 + r0, u1 + r1, u2 + r2
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _coad(x, F, out):
     """out = ad*_x F = ad_xᵀ F = (m × ω + f × v, f × ω)."""
     a0, a1, a2 = _cross3(F[0], F[1], F[2], x[0], x[1], x[2])
@@ -77,12 +81,12 @@ def _coad(x, F, out):
     out[3], out[4], out[5] = c0, c1, c2
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _dot6(x, y):
     return x[0] * y[0] + x[1] * y[1] + x[2] * y[2] + x[3] * y[3] + x[4] * y[4] + x[5] * y[5]
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _inertia_apply(m, mc, Io, y, out):
     """out = I y for the spatial inertia (m, first moment m·c, I about the origin)."""
     lx, ly, lz = _cross3(mc[0], mc[1], mc[2], y[0], y[1], y[2])
@@ -95,7 +99,7 @@ def _inertia_apply(m, mc, Io, y, out):
     out[5] = m * y[5] - lz
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _mat6(K, y, out):
     for i in range(6):
         s = 0.0
@@ -104,7 +108,7 @@ def _mat6(K, y, out):
         out[i] = s
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _mat6t(K, y, out):
     for i in range(6):
         s = 0.0
@@ -113,7 +117,7 @@ def _mat6t(K, y, out):
         out[i] = s
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _add_K(m, mc, Io, x, K, col, tmp):
     """K += I ad_x + (I ad_x)ᵀ, using col, tmp as scratch."""
     for c in range(6):
@@ -127,7 +131,7 @@ def _add_K(m, mc, Io, x, K, col, tmp):
             K[c, i] += tmp[i]
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _Hmat_apply(h, u, sign, out):
     """out += sign · H(h) u, where ad*_u h = H(h) u."""
     a0, a1, a2 = _cross3(h[0], h[1], h[2], u[0], u[1], u[2])
@@ -141,7 +145,7 @@ def _Hmat_apply(h, u, sign, out):
     out[5] += sign * c2
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _pair_dots(S, DV, AL, WW, F, P, Q, dF, dP, dQ, out):
     """Tangent of (g_q, g_qd, g_qdd) at one joint from composite tangents only.
 
@@ -598,6 +602,20 @@ MIN_SAMPLES_PER_THREAD = 128
 
 
 # --- Python wrappers -----------------------------------------------------------------
+# Every array reaches the kernels C-contiguous, writable and of one dtype, so each kernel
+# has exactly one specialisation: :func:`dynamics.compiled.warm_up` compiles it before any
+# timer starts and no call compiles another (a strided or read-only input used to add one
+# each, up to 8 of ``_batch_serial``, about a minute apiece).
+
+
+_f, _i, _b = as_f64, as_i64, as_bool
+
+
+def _pack_model(parent, screw, home_R, home_p, mass, mcb, Io, gravity, passive, insub) -> tuple:
+    """The kernel's model tuple ``mdl`` (see :func:`_sample`), every array normalised."""
+    return (_i(parent), _f(screw), _f(home_R), _f(home_p), _f(mass), _f(mcb), _f(Io),
+            _f(gravity), _f(passive), _b(insub))  # fmt: skip
+
 
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -609,50 +627,65 @@ def _model_arrays(model: Model) -> tuple:
         J = model.inertia
         X = J[:, :3, 3:]  # m [c]
         mcb = np.stack([X[:, 2, 1], X[:, 0, 2], X[:, 1, 0]], axis=1)
-        arrays = (
-            np.ascontiguousarray(model.parent, dtype=np.int64),
-            np.ascontiguousarray(model.screw),
-            np.ascontiguousarray(model.home[:, :3, :3]),
-            np.ascontiguousarray(model.home[:, :3, 3]),
-            np.ascontiguousarray(J[:, 3, 3]),
-            np.ascontiguousarray(mcb),
-            np.ascontiguousarray(J[:, :3, :3]),
-            np.ascontiguousarray(model.gravity, dtype=float),
-            np.ascontiguousarray(
-                np.stack([model.armature, model.damping, model.stiffness, model.springref])
-            ),
-            np.ascontiguousarray(model.subtree_mask()),
-        )
+        arrays = _pack_model(
+            model.parent, model.screw, model.home[:, :3, :3], model.home[:, :3, 3],
+            J[:, 3, 3], mcb, J[:, :3, :3], model.gravity,
+            np.stack([model.armature, model.damping, model.stiffness, model.springref]),
+            model.subtree_mask(),
+        )  # fmt: skip
         _CACHE[model] = arrays
     return arrays
 
 
 def _rows(a, T: int, n: int) -> np.ndarray:
-    """(T, n) float view or broadcast of a per-sample or constant (n,) array; zeros for None."""
+    """(T, n) float copy or broadcast of a per-sample or constant (n,) array; zeros for None."""
     if a is None:
         return np.zeros((T, n))
     a = np.asarray(a, dtype=float)
-    return np.ascontiguousarray(np.broadcast_to(a, (T, n)))
+    return _f(np.broadcast_to(a, (T, n)))
+
+
+def _chunks(T: int, threads: int | None) -> int:
+    """How many sample blocks to run in parallel: 1 (the serial kernel) unless more than
+    one thread is asked for and there are enough samples to share."""
+    nthreads = resolve_threads(threads)
+    nchunks = T // MIN_SAMPLES_PER_THREAD
+    if nthreads <= 1 or nchunks <= 1:
+        return 1
+    return min(nchunks, nthreads, nb.config.NUMBA_NUM_THREADS)
 
 
 def _run(model: Model, q, qd, qdd, lam, want: int, threads: int | None, tau_ext=None,
          lam_mode: int = 0):  # fmt: skip
+    q, qd, qdd = _f(q), _f(qd), _f(qdd)
     T, n = q.shape
     tau = np.empty((T, n))
     dtau = np.zeros((T, n, 3 * n)) if want >= 1 else np.zeros((T, 1, 1))
     H = np.empty((T, 3 * n, 3 * n)) if want >= 2 else np.zeros((T, 1, 1))
     text = _rows(tau_ext, T, n)
     lam = _rows(lam, T, n)
-    nchunks = T // MIN_SAMPLES_PER_THREAD
-    if nchunks > 1:  # only then ask numba, which starts its thread pool on first use
-        nthreads = nb.get_num_threads() if threads is None else threads
-        nchunks = min(nchunks, nthreads, nb.config.NUMBA_NUM_THREADS)
-    args = (q, qd, qdd, text, lam, lam_mode, want, _model_arrays(model), tau, dtau, H)
+    nchunks = _chunks(T, threads)
+    args = (q, qd, qdd, text, lam, int(lam_mode), int(want), _model_arrays(model), tau, dtau, H)
     if nchunks <= 1:
         _batch_serial(*args)
     else:
         _batch_parallel(*args, nchunks)
     return tau, dtau, H
+
+
+def warm_signatures(parallel: bool) -> list[tuple]:
+    """(kernel, argument types) of every call :func:`_run` makes; with ``parallel`` the
+    multithreaded kernel too.  Types of tiny stand-ins built by the same normalisers."""
+    n, T = 1, 1
+    z = np.zeros
+    mdl = _pack_model(z(n, np.int64), z((n, 6)), z((n, 3, 3)), z((n, 3)), z(n), z((n, 3)),
+                      z((n, 3, 3)), z(3), z((4, n)), z((n, n), np.bool_))  # fmt: skip
+    args = (z((T, n)), z((T, n)), z((T, n)), z((T, n)), z((T, n)), 0, 0, mdl, z((T, n)),
+            z((T, n, 3 * n)), z((T, 3 * n, 3 * n)))  # fmt: skip
+    out = [(_batch_serial, tuple(nb.typeof(a) for a in args))]
+    if parallel:
+        out.append((_batch_parallel, tuple(nb.typeof(a) for a in (*args, 1))))
+    return out
 
 
 def inverse_dynamics(model: Model, q, qd, qdd, tau_ext=None, threads=None) -> np.ndarray:

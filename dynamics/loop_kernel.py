@@ -14,12 +14,14 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from dynamics.compiled import as_f64, as_i64, resolve_threads
 from dynamics.loops import LoopClosure
 
+# No ``inline="always"``: numba's IR inlining only slowed compilation (see dynamics/fast.py).
 _opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _bracket_acc(x, y, scale, out):
     """out += scale · [x, y] for twists (ω, v)."""
     out[0] += scale * (x[1] * y[2] - x[2] * y[1])
@@ -30,7 +32,7 @@ def _bracket_acc(x, y, scale, out):
     out[5] += scale * (x[0] * y[4] - x[1] * y[3] + x[3] * y[1] - x[4] * y[0])
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _point_step(Vf, p, m, out):
     """out = (Σ_{i<m} ω_i × p_{m−1−i} + v_{m−1}) / m, coefficient m of a body point."""
     for a in range(3):
@@ -45,7 +47,7 @@ def _point_step(Vf, p, m, out):
         out[a] /= m
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _rot_step(Vf, R, m, out):
     """out = Σ_{i<m} [ω_i] R_{m−1−i} / m, coefficient m of a body rotation."""
     for a in range(3):
@@ -224,7 +226,7 @@ def implicit_taylor_fast(loop: LoopClosure, q, G, Jw_inv, dirs, order: int) -> n
 # --- compiled residual, Jacobian and Newton solve (fast path of LoopClosure.solve) ----
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _mul44(A, B, out):
     """out = A B for rigid transforms (last row 0 0 0 1)."""
     for i in range(3):
@@ -285,7 +287,7 @@ def _pose_chain(parent, screw, home, q, Tw, S, E, f):
         S[k, 5] = vs2 + px * ws1 - py * ws0
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _anchor(Tw, eq_frames, offsets, locals_, e, side, Tb, p):
     """Loop e's body ``side`` (0: body1, 1: body2): its pose Tb (4, 4) and the world
     position p (3,) of its anchor (body1: the anchor or the weld target; body2: anchor2)."""
@@ -370,7 +372,7 @@ def _residual_jacobian(Tw, S, eq_kind, eq_frames, offsets, locals_, relrot, mask
             row += 3
 
 
-@nb.njit(inline="always", **_opts)
+@nb.njit(**_opts)
 def _evaluate(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot, masks, rows,
               dep, q, w, Tw, S, E, f, Tb, hall, Jall, h, Jw):  # fmt: skip
     """At q with q[dep] = w: all rows (hall, Jall), and the selected h and J_w."""
@@ -384,6 +386,57 @@ def _evaluate(parent, screw, home, eq_kind, eq_frames, offsets, locals_, relrot,
         h[i] = hall[rows[i]]
         for j in range(r):
             Jw[i, j] = Jall[rows[i], dep[j]]
+
+
+@nb.njit(**_opts)
+def _lu_solve(A, b, LU, x):
+    """x = A⁻¹ b for a small square A by LU with partial pivoting; returns |det A| (0 when
+    a pivot vanishes, and x is then meaningless).
+
+    The operations and their order are those of LAPACK's unblocked dgetf2/dgetrs (the
+    solve and det that np.linalg called here before may round differently, tested equal
+    to 1e-12 relative in tests/test_cold_start.py); written out because numba's np.linalg
+    wrappers made up much of this file's compile time.  LU (r, r) is scratch.
+    """
+    r = A.shape[0]
+    for i in range(r):
+        x[i] = b[i]
+        for j in range(r):
+            LU[i, j] = A[i, j]
+    det = 1.0
+    for k in range(r):
+        p = k
+        big = abs(LU[k, k])
+        for i in range(k + 1, r):
+            if abs(LU[i, k]) > big:
+                big = abs(LU[i, k])
+                p = i
+        if p != k:
+            for j in range(r):
+                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+            x[k], x[p] = x[p], x[k]
+        piv = LU[k, k]
+        det *= piv
+        if piv == 0.0:
+            return 0.0
+        inv = 1.0 / piv
+        for i in range(k + 1, r):
+            LU[i, k] *= inv
+        for j in range(k + 1, r):
+            c = LU[k, j]
+            if c != 0.0:
+                for i in range(k + 1, r):
+                    LU[i, j] -= LU[i, k] * c
+    for j in range(r):  # L y = P b, unit lower triangle, by columns
+        if x[j] != 0.0:
+            for i in range(j + 1, r):
+                x[i] -= x[j] * LU[i, j]
+    for j in range(r - 1, -1, -1):  # U x = y, by columns
+        if x[j] != 0.0:
+            x[j] /= LU[j, j]
+            for i in range(j):
+                x[i] -= x[j] * LU[i, j]
+    return abs(det)
 
 
 @nb.njit(**_opts)
@@ -413,6 +466,8 @@ def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, r
     h = np.empty(r)
     Jw = np.empty((r, r))
     Jy_dy = np.empty(r)
+    LU = np.empty((r, r))
+    dw = np.empty(r)
     hall = np.empty(nrow)
     Jall = np.empty((nrow, n))
     q = np.empty(n)
@@ -444,8 +499,9 @@ def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, r
                     for j in range(d):
                         acc += Jall[rows[i], indep[j]] * (y[t, j] - y_prev[j]) / nsub
                     Jy_dy[i] = -acc
-                if abs(np.linalg.det(Jw)) > 1e-300:
-                    w = w + np.linalg.solve(Jw, Jy_dy)
+                if _lu_solve(Jw, Jy_dy, LU, dw) > 1e-300:
+                    for i in range(r):
+                        w[i] += dw[i]
                 for i in range(d):
                     q[indep[i]] = ys[i]
             extra = 1
@@ -462,9 +518,10 @@ def _newton_samples(parent, screw, home, eq_kind, eq_frames, offsets, locals_, r
                         break
                     extra -= 1
                 # a singular J_w ends the solve (the caller names the sample)
-                if abs(np.linalg.det(Jw)) < 1e-300:
+                if _lu_solve(Jw, h, LU, dw) < 1e-300:
                     break
-                w = w - np.linalg.solve(Jw, h)
+                for i in range(r):
+                    w[i] -= dw[i]
             if not ok:
                 break
         for i in range(r):
@@ -499,55 +556,54 @@ def _zero_order(parent, screw, home, eq_frames, offsets, locals_, q, S, P0, R0):
 
 
 class CompiledLoops:
-    """The loop data of a :class:`LoopClosure` in the compiled kernels' layout."""
+    """The loop data of a :class:`LoopClosure` in the compiled kernels' layout.
+
+    Every array is C-contiguous and writable (:func:`dynamics.compiled.as_f64`), so each
+    kernel has the one specialisation :func:`warm_signatures` lists.
+    """
 
     def __init__(self, loop: LoopClosure):
         model = loop.model
         ne = len(loop.eqs)
-        self.kinds = np.array([0 if e.type == "connect" else 1 for e in loop.eqs], np.int64)
-        self.frames = np.array(
+        self.kinds = as_i64([0 if e.type == "connect" else 1 for e in loop.eqs])
+        self.frames = as_i64(np.array(
             [[model.bodies[e.body1].frame, model.bodies[e.body2].frame] for e in loop.eqs],
             np.int64,
-        ).reshape(ne, 2)
-        self.offsets = np.array(
+        ).reshape(ne, 2))  # fmt: skip
+        self.offsets = as_f64(np.array(
             [[model.bodies[e.body1].offset, model.bodies[e.body2].offset] for e in loop.eqs]
-        ).reshape(ne, 2, 4, 4)
-        self.locals_ = np.array(
+        ).reshape(ne, 2, 4, 4))  # fmt: skip
+        self.locals_ = as_f64(np.array(
             [
                 [e.anchor1 if e.type == "connect" else e.relpose[:3, 3], e.anchor2]
                 for e in loop.eqs
             ],
             dtype=float,
-        ).reshape(ne, 2, 3)
-        self.relrot = np.array([e.relpose[:3, :3] for e in loop.eqs]).reshape(ne, 3, 3)
-        self.masks = np.array([[c1, c2] for c1, c2 in loop._moves]).reshape(ne, 2, model.n)
+        ).reshape(ne, 2, 3))  # fmt: skip
+        self.relrot = as_f64(np.array([e.relpose[:3, :3] for e in loop.eqs]).reshape(ne, 3, 3))
+        self.masks = as_f64(np.array([[c1, c2] for c1, c2 in loop._moves]).reshape(ne, 2, model.n))
         self.nrow = int(sum(3 if k == 0 else 6 for k in self.kinds))
-        self.model_arrays = (
-            np.ascontiguousarray(model.parent, dtype=np.int64),
-            np.ascontiguousarray(model.screw, dtype=float),
-            np.ascontiguousarray(model.home, dtype=float),
-        )
-        self.rows = np.ascontiguousarray(loop.rows, dtype=np.int64)
-        self.indep = np.ascontiguousarray(loop.independent, dtype=np.int64)
-        self.dep = np.ascontiguousarray(loop.dependent, dtype=np.int64)
-        self.threads: int | None = None  # None: numba's thread count
+        self.model_arrays = (as_i64(model.parent), as_f64(model.screw), as_f64(model.home))
+        self.rows = as_i64(loop.rows)
+        self.indep = as_i64(loop.independent)
+        self.dep = as_i64(loop.dependent)
+        self.threads: int | None = None  # None: dynamics.compiled.default_threads()
 
     def newton(self, y, w0, sequential: bool, tol: float, max_iter: int, y_start=None,
                max_step: float = np.inf):  # fmt: skip
         """(q (T, n), err (T,), first failing sample or −1, J (T, r, n)); see
         :func:`_newton_samples`."""
-        y = np.ascontiguousarray(y, dtype=float)
+        y = as_f64(y)
         T = y.shape[0]
         q = np.zeros((T, self.model_arrays[0].shape[0]))
         err = np.zeros(T)
         J = np.zeros((T, self.rows.size, q.shape[1]))
-        w0 = np.ascontiguousarray(np.atleast_2d(w0), dtype=float)
+        w0 = as_f64(np.atleast_2d(w0))
         bad = _newton_samples(
             *self.model_arrays, self.kinds, self.frames, self.offsets, self.locals_,
             self.relrot, self.masks, self.nrow, self.rows, self.indep, self.dep, y, w0,
-            sequential,
-            np.ascontiguousarray(y[0] if y_start is None else y_start, dtype=float),
-            float(max_step), tol, max_iter, q, err, J,
+            bool(sequential), as_f64(y[0] if y_start is None else y_start),
+            float(max_step), float(tol), int(max_iter), q, err, J,
         )  # fmt: skip
         return q, err, int(bad), J
 
@@ -556,7 +612,7 @@ class CompiledLoops:
         T, D, _ = dirs.shape
         n = q.shape[1]
         ne = self.kinds.size
-        q = np.ascontiguousarray(q, dtype=float)
+        q = as_f64(q)
         S = np.empty((T, n, 6))
         P0 = np.empty((T, ne, 2, 3))
         R0 = np.empty((T, ne, 2, 3, 3))
@@ -564,14 +620,37 @@ class CompiledLoops:
         out = np.zeros((order + 1, T, D, n))
         out[0] = q[:, None]
         out[1] = np.einsum("tnd,tkd->tkn", G, dirs)
-        args = (self.model_arrays[0], S, np.ascontiguousarray(out[1]),
-                np.ascontiguousarray(Jw_inv), self.dep, self.kinds, self.frames, P0, R0,
-                self.relrot, self.rows, order, out)  # fmt: skip
-        nchunks = min(T, (T * D) // MIN_PAIRS_PER_THREAD)
+        args = (self.model_arrays[0], S, as_f64(out[1]), as_f64(Jw_inv), self.dep, self.kinds,
+                self.frames, P0, R0, self.relrot, self.rows, int(order), out)  # fmt: skip
+        nthreads = resolve_threads(self.threads)
+        nchunks = min(T, (T * D) // MIN_PAIRS_PER_THREAD, nthreads)
         if nchunks > 1:  # only then ask numba, which starts its thread pool on first use
-            nchunks = min(nchunks, self.threads or nb.get_num_threads())
+            nchunks = min(nchunks, nb.config.NUMBA_NUM_THREADS)
         if nchunks > 1:
             _taylor_chunks(*args, nchunks)
         else:
             _taylor(*args)
         return out
+
+
+def warm_signatures(parallel: bool) -> list[tuple]:
+    """(kernel, argument types) of every call :class:`CompiledLoops` makes; with
+    ``parallel`` the multithreaded Taylor kernel too.  Types of tiny stand-ins built
+    by the same normalisers."""
+    z = np.zeros
+    f, i = (lambda *shape: as_f64(z(shape))), (lambda *shape: as_i64(z(shape, np.int64)))
+    model = (i(1), f(1, 6), f(1, 4, 4))
+    loops = (i(1), i(1, 2), f(1, 2, 4, 4), f(1, 2, 3), f(1, 3, 3), f(1, 2, 1))
+    kinds, frames, offsets, locals_, relrot, masks = loops
+    newton = (*model, *loops, 3, i(1), i(1), i(1), f(1, 1), f(1, 1), True, f(1), 1.0, 1e-13,
+              30, f(1, 1), f(1), f(1, 1, 1))  # fmt: skip
+    zero = (*model, frames, offsets, locals_, f(1, 1), f(1, 1, 6), f(1, 1, 2, 3),
+            f(1, 1, 2, 3, 3))  # fmt: skip
+    taylor = (model[0], f(1, 1, 6), f(1, 1, 1), f(1, 1, 1), i(1), kinds, frames,
+              f(1, 1, 2, 3), f(1, 1, 2, 3, 3), relrot, i(1), 2, f(3, 1, 1, 1))  # fmt: skip
+    types = lambda args: tuple(nb.typeof(a) for a in args)  # noqa: E731
+    out = [(_newton_samples, types(newton)), (_zero_order, types(zero)),
+           (_taylor, types(taylor))]  # fmt: skip
+    if parallel:
+        out.append((_taylor_chunks, types((*taylor, 1))))
+    return out

@@ -75,41 +75,50 @@ class TreeTorques:
 
 @dataclass(frozen=True)
 class TorqueCost:
-    """ℓ(u) = Σ_k w_k u_k² + μ Σ_k max(0, |u_k| − ū_k)².
+    """ℓ(u) = Σ_k w_k u_k² + μ Σ_k [max(0, u_k − ū_k)² + max(0, u̲_k − u_k)²].
 
     The penalty is the soft torque limit of section II; it is C¹ with a
-    piecewise-constant second derivative.  With ū = ∞ it vanishes.
+    piecewise-constant second derivative.  With ū = ∞ (and u̲ = −∞) it vanishes.
 
     Attributes:
         weights: (nu,) w_k ≥ 0 (0 for an output that is only range-penalised).
-        limits: (nu,) ū_k > 0, ∞ for none.
+        limits: (nu,) upper limits ū_k, ∞ for none.
         limit_weight: μ, scalar or (nu,), in the cost's units per output unit squared.
+        lower: (nu,) lower limits u̲_k, −∞ for none; None means −limits (symmetric, as
+            the TOML's ``torque_limits``; an actuator's ``forcerange`` may be asymmetric).
     """
 
     weights: np.ndarray
     limits: np.ndarray
     limit_weight: float | np.ndarray = DEFAULT_LIMIT_WEIGHT
+    lower: np.ndarray | None = None
 
     @property
     def quadratic(self) -> bool:
         """True when no soft limit is set, so that ℓ = uᵀWu exactly."""
-        return not np.isfinite(self.limits).any()
+        lo_free = self.lower is None or not np.isfinite(self.lower).any()
+        return not np.isfinite(self.limits).any() and lo_free
+
+    def _over(self, u):
+        """(u − ū)⁺ and (u̲ − u)⁺, each (Ns, nu)."""
+        lower = -self.limits if self.lower is None else self.lower
+        return np.maximum(u - self.limits, 0.0), np.maximum(lower - u, 0.0)
 
     def value(self, u):
         if self.quadratic:
             return (self.weights * u**2).sum(-1)
-        over = np.maximum(np.abs(u) - self.limits, 0.0)
-        return (self.weights * u**2 + self.limit_weight * over**2).sum(-1)
+        hi, lo = self._over(u)
+        return (self.weights * u**2 + self.limit_weight * (hi**2 + lo**2)).sum(-1)
 
     def derivatives(self, u):
         """(ℓ (Ns,), ∂ℓ/∂u (Ns, nu), diagonal of ∂²ℓ/∂u² (Ns, nu))."""
         if self.quadratic:
             wu = self.weights * u
             return (wu * u).sum(-1), 2 * wu, np.broadcast_to(2 * self.weights, u.shape)
-        over = np.maximum(np.abs(u) - self.limits, 0.0)
-        val = (self.weights * u**2 + self.limit_weight * over**2).sum(-1)
-        lam = 2 * self.weights * u + 2 * self.limit_weight * over * np.sign(u)
-        curv = 2 * self.weights + 2 * self.limit_weight * (over > 0)
+        hi, lo = self._over(u)
+        val = (self.weights * u**2 + self.limit_weight * (hi**2 + lo**2)).sum(-1)
+        lam = 2 * self.weights * u + 2 * self.limit_weight * (hi - lo)
+        curv = 2 * self.weights + 2 * self.limit_weight * ((hi > 0) | (lo > 0))
         return val, lam, curv
 
 

@@ -12,10 +12,17 @@ at one thread) unless a row says otherwise, like the peers.  Sections (``SECTION
   form, :func:`harness.casadi_peer.build_nlp`).
 * ``pinocchio``: ``computeRNEADerivatives`` looped per sample from Python against our
   first derivatives and second-order contraction (τ, ∂τ/∂x and Σλ∂²τ/∂x²), serial chains.
-* ``finite_differences``: ``fd_newton`` (dense and grouped Hessians) and ``fd_bfgs``
-  against their analytic twins, and scipy's BFGS with its finite-difference gradient
-  against our fastest solver, on every case study.  Runs that exhaust their budget give
-  a lower bound on the ratio ("≥").
+* ``finite_differences``: ``fd_newton`` (the Hessian from central differences of the
+  analytic gradient, dense and grouped), ``fd_newton_f`` (function values only) and
+  ``fd_bfgs`` against their analytic twins, and scipy's L-BFGS-B with its finite-difference
+  gradient and the same control-point bounds against our fastest solver, on every case
+  study.  Runs that exhaust their budget give a lower bound on the ratio ("≥").  Where
+  Curtis–Powell–Reid grouping pays (64 and 128 control points per joint), one Hessian
+  approximation dense and grouped against the analytic ∇²J, and the two ``fd_newton``
+  solves against ``newton``.
+* ``threads``: one gradient-plus-Hessian evaluation with the kernels on one thread and on
+  every core, first on an idle machine, then with one busy-loop process per core started
+  by the bench for that measurement (and stopped after it).
 * ``scaling_control_points``: time per Newton iteration (a Newton solve of a fixed
   number of iterations, divided by it) against the number of parameters, with the
   fitted log–log slope.
@@ -29,6 +36,7 @@ a cold first call in a fresh environment compiles them once, about a minute per 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -51,6 +59,7 @@ SECTIONS = (
     "scaling_control_points",
     "scaling_bodies",
     "memory",
+    "threads",
 )
 COLUMNS = (
     "section", "case", "method", "quantity", "x", "seconds", "repeats", "iterations",
@@ -70,6 +79,9 @@ class Settings:
         pin_dofs, pin_samples: chain sizes and samples per call of the Pinocchio loop.
         fd_cases: problems of the finite-difference comparison.
         fd_budget: wall-clock cap of one finite-difference run, s.
+        cpr_cases, cpr_control_points: problems and control points per joint where
+            Curtis–Powell–Reid grouping is measured against the dense FD Hessian.
+        thread_cases: problems of the thread comparison.
         cp_cases, control_points: problems and control points per joint of the
             control-point scaling.
         bodies: chain sizes of the body scaling.
@@ -85,6 +97,9 @@ class Settings:
     pin_samples: int = 256
     fd_cases: tuple[str, ...] = ("two_link", "closed_chain", "rower")
     fd_budget: float = 60.0
+    cpr_cases: tuple[str, ...] = ("two_link", "rower")
+    cpr_control_points: tuple[int, ...] = (64, 128)
+    thread_cases: tuple[str, ...] = ("rower",)
     cp_cases: tuple[str, ...] = ("two_link", "rower")
     control_points: tuple[int, ...] = (8, 16, 32, 64, 128)
     bodies: tuple[int, ...] = (2, 4, 8, 16, 30)
@@ -101,6 +116,9 @@ QUICK = Settings(
     pin_samples=64,
     fd_cases=("two_link",),
     fd_budget=10.0,
+    cpr_cases=("two_link",),
+    cpr_control_points=(16,),
+    thread_cases=("two_link",),
     cp_cases=("two_link",),
     control_points=(8, 16, 32),
     bodies=(2, 4, 8),
@@ -125,7 +143,7 @@ class Row:
     status: str = ""
     baseline: str = ""
     ratio: float = math.nan
-    bound: str = ""  # "≥" where the ratio is a lower bound (a capped baseline)
+    bound: str = ""  # "≥" a lower bound (the measured side was capped), "≤" an upper bound
     target: str = ""
     met: bool | None = None
     note: str = ""
@@ -228,11 +246,12 @@ def pinocchio_derivatives(pm, pd, q, qd, qdd) -> np.ndarray:
     return out
 
 
-def _build(name: str, **changes):
+def _build(name: str, threads: int = 1, **changes):
+    """A bundled problem's objective (``changes`` replace problem fields), on ``threads``."""
     from models.problem import build, load_problem
 
     problem = load_problem(name)
-    return build(problem.replace(**changes) if changes else problem, threads=1)
+    return build(problem.replace(**changes) if changes else problem, threads=threads)
 
 
 def _solve(obj, method: str, **kw):
@@ -395,8 +414,29 @@ def _pinocchio_case(bench: Bench, s: Settings, n: int, pin) -> None:
 # -- finite differences -----------------------------------------------------------------
 
 
-def _scipy_bfgs(obj, budget: float):
-    """scipy's BFGS with its own finite-difference gradient, stopped by the budget."""
+SCIPY_FOIL = "scipy L-BFGS-B (FD gradient)"
+
+
+def bound_violation(obj, x: np.ndarray) -> float:
+    """The largest distance of ``x`` outside ``obj``'s box bounds (0 when inside)."""
+    lo = np.full(obj.n, -np.inf) if obj.lower is None else np.asarray(obj.lower, float)
+    hi = np.full(obj.n, np.inf) if obj.upper is None else np.asarray(obj.upper, float)
+    return float(max(0.0, np.max(lo - x), np.max(x - hi)))
+
+
+def scipy_bounds(obj):
+    """``obj``'s box bounds as :class:`scipy.optimize.Bounds` (±inf where it has none)."""
+    import scipy.optimize
+
+    lo = np.full(obj.n, -np.inf) if obj.lower is None else obj.lower
+    hi = np.full(obj.n, np.inf) if obj.upper is None else obj.upper
+    return scipy.optimize.Bounds(lo, hi)
+
+
+def _scipy_lbfgsb(obj, budget: float):
+    """scipy's L-BFGS-B with its own finite-difference gradient and our control-point bounds,
+    stopped by the budget.  (Plain BFGS ignores the bounds: on the closed chain it reached a
+    lower J outside them, so its time was that of another problem.)"""
     import scipy.optimize
 
     t0 = time.perf_counter()
@@ -406,30 +446,39 @@ def _scipy_bfgs(obj, budget: float):
             raise StopIteration
 
     res = scipy.optimize.minimize(
-        obj.fun, obj.x0, method="BFGS", callback=stop, options=dict(gtol=1e-2)
-    )
+        obj.fun, obj.x0, method="L-BFGS-B", bounds=scipy_bounds(obj),
+        callback=stop, options=dict(gtol=1e-2, maxiter=15000),
+    )  # fmt: skip
     wall = time.perf_counter() - t0
     status = "converged" if res.success else ("budget_exhausted" if wall > budget else "failed")
-    return wall, int(res.nit), float(res.fun), status
+    return wall, int(res.nit), float(res.fun), status, bound_violation(obj, res.x)
 
 
 def bench_finite_differences(bench: Bench, s: Settings) -> None:
     for name in s.fd_cases:
         _fd_case(bench, s, name)
+    for name in s.cpr_cases:
+        for m in s.cpr_control_points:
+            _cpr_case(bench, s, name, m)
 
 
-def _fd_case(bench: Bench, s: Settings, name: str) -> None:
-    targets = {"two_link": ">= 10", "rower": ">= 30"}
-    obj = _build(name)
-    runs = {}
-    for label, method, opts in (
-        ("newton", "newton", {}),
-        ("bfgs", "bfgs", {}),
-        ("fd_newton dense", "fd_newton", {"hessian": "dense"}),
-        ("fd_newton grouped", "fd_newton", {"hessian": "grouped"}),
-        ("fd_bfgs", "fd_bfgs", {}),
-    ):
-        bench.progress(f"finite differences: {name} {label}")
+FD_RUNS = (
+    ("newton", "newton", {}),
+    ("bfgs", "bfgs", {}),
+    ("fd_newton dense", "fd_newton", {"hessian": "dense"}),
+    ("fd_newton grouped", "fd_newton", {"hessian": "grouped"}),
+    ("fd_newton_f", "fd_newton_f", {}),
+    ("fd_bfgs", "fd_bfgs", {}),
+)
+
+
+def _timed_solves(bench: Bench, s: Settings, obj, case: str, runs) -> dict[str, tuple]:
+    """Solve ``obj`` with each (label, method, options) of ``runs``; the cheap analytic ones
+    as a median of several, the others once with the FD budget.  label → (s, nit, J,
+    status, repeats, bound violation)."""
+    out = {}
+    for label, method, opts in runs:
+        bench.progress(f"finite differences: {case} {label}")
         fd = method.startswith("fd_")
         # the paper's rower BFGS needs about 350 iterations: no solver stops at its default 200
         kw = dict(max_time=s.fd_budget, max_iter=1000) if fd else dict(max_iter=1000)
@@ -437,34 +486,130 @@ def _fd_case(bench: Bench, s: Settings, name: str) -> None:
         reps = 1
         if not fd and res.wall_time < 0.5:  # cheap: a median of several
             reps = s.repeats
-            t = median_time(functools.partial(_solve, obj, method, **kw), reps, warmup=0)
+            t = median_time(functools.partial(_solve, obj, method, **kw, **opts), reps, warmup=0)
         else:
             t = res.wall_time
-        runs[label] = (t, res.nit, res.fun, res.status.name.lower(), reps)
-    bench.progress(f"finite differences: {name} scipy BFGS")
-    runs["scipy BFGS (FD gradient)"] = (*_scipy_bfgs(obj, s.fd_budget), 1)
-    for label, (t, nit, J, status, reps) in runs.items():
-        bench.add(Row("finite_differences", name, label, "solve", t, repeats=reps,
-                      iterations=nit, cost=J, status=status))  # fmt: skip
-    best = min(("newton", "bfgs"), key=lambda m: runs[m][0])
-    for slow, fast, target in (
-        ("fd_newton dense", "newton", targets.get(name)),
-        ("fd_newton grouped", "newton", None),
-        ("fd_bfgs", "bfgs", None),
-        ("scipy BFGS (FD gradient)", best, None),
-    ):
-        ts, _, Js, st, _ = runs[slow]
-        tf, _, Jf, _, _ = runs[fast]
+        out[label] = (t, res.nit, res.fun, res.status.name.lower(), reps,
+                      bound_violation(obj, res.x))  # fmt: skip
+    return out
+
+
+def _ratio_rows(bench: Bench, s: Settings, case: str, runs: dict, pairs, x=math.nan) -> None:
+    """One "ratio solve" row per (slow, fast, target) of ``pairs``; "≥" when slow was capped."""
+    for slow, fast, target in pairs:
+        ts, _, Js, st, _, _ = runs[slow]
+        tf, _, Jf, stf, _, _ = runs[fast]
         capped = st == "budget_exhausted"  # then the ratio is a lower bound
         rel = abs(Js - Jf) / abs(Jf)
         ended = f"{slow} ended {st}" + (f" at the {s.fd_budget:g} s budget" if capped else "")
+        note = ("" if st == "converged" else ended + "; ") + f"|ΔJ|/J = {rel:.1e}"
+        ratio, bound = ts / tf, "≥" if capped else ""
+        if stf == "budget_exhausted":  # a capped baseline: an upper bound, or none if both are
+            note = f"{fast} ended at the {s.fd_budget:g} s budget; " + note
+            ratio, bound = (math.nan, "") if capped else (ratio, "≤")
         row = bench.add(Row(
-            "finite_differences", name, f"{slow} / {fast}", "ratio solve",
-            ratio=ts / tf, baseline=fast, bound="≥" if capped else "",
-            note=("" if st == "converged" else ended + "; ") + f"|ΔJ|/J = {rel:.1e}",
+            "finite_differences", case, f"{slow} / {fast}", "ratio solve", x=x,
+            ratio=ratio, baseline=fast, bound=bound, note=note,
         ))  # fmt: skip
         if target:
             row.judge(target)
+
+
+def _add_solve_rows(bench: Bench, case: str, runs: dict, x=math.nan, note: str = "") -> None:
+    for label, (t, nit, J, status, reps, viol) in runs.items():
+        out = f"outside the bounds by {viol:.2g}" if viol > 1e-9 else ""
+        bench.add(Row("finite_differences", case, label, "solve", t, x=x, repeats=reps,
+                      iterations=nit, cost=J, status=status,
+                      note="; ".join(n for n in (note, out) if n)))  # fmt: skip
+
+
+def _fd_case(bench: Bench, s: Settings, name: str) -> None:
+    targets = {"two_link": ">= 10", "rower": ">= 30"}
+    obj = _build(name)
+    runs = _timed_solves(bench, s, obj, name, FD_RUNS)
+    bench.progress(f"finite differences: {name} {SCIPY_FOIL}")
+    t, nit, J, status, viol = _scipy_lbfgsb(obj, s.fd_budget)
+    runs[SCIPY_FOIL] = (t, nit, J, status, 1, viol)
+    _add_solve_rows(bench, name, runs)
+    best = min(("newton", "bfgs"), key=lambda m: runs[m][0])
+    _ratio_rows(bench, s, name, runs, (
+        ("fd_newton dense", "newton", targets.get(name)),
+        ("fd_newton grouped", "newton", None),
+        ("fd_newton_f", "newton", None),
+        ("fd_bfgs", "bfgs", None),
+        (SCIPY_FOIL, best, None),
+    ))  # fmt: skip
+
+
+def _cpr_case(bench: Bench, s: Settings, name: str, m: int) -> None:
+    """Curtis–Powell–Reid grouping where it pays: N large against the bandwidth b, so that
+    2(2b + 1) gradient calls per Hessian replace 2N.  One Hessian approximation (dense,
+    grouped) against the analytic ∇²J at x0, then the solves."""
+    import solvers
+
+    case = f"{name} m={m}"
+    bench.progress(f"finite differences: {case} Hessian approximations")
+    obj = _build(name, control_points=m)
+    x = obj.x0
+
+    def grad(z):
+        return obj.grad(z)[1]
+
+    def dense():
+        return solvers.fd_hessian(grad, x)
+
+    def grouped():
+        return solvers.fd_hessian(grad, x, obj.bandwidth)
+
+    def as_array(H):
+        return H.to_dense() if hasattr(H, "to_dense") else np.asarray(H)
+
+    t_grad = median_time(functools.partial(grad, x), 3)
+    # the rower at 128 control points per joint: 2N = 1240 gradient calls of 0.2 s each
+    # would take minutes per dense approximation; beyond the budget it is not timed
+    dense_fits = 2 * obj.n * t_grad <= s.fd_budget
+    approximations = [("ours hess", functools.partial(obj.hess, x)), ("fd_newton grouped", grouped)]
+    if dense_fits:
+        approximations.insert(1, ("fd_newton dense", dense))
+    times = {}
+    for label, fn in approximations:
+        t0 = time.perf_counter()
+        H = fn()
+        first = time.perf_counter() - t0
+        reps = s.repeats if first < 0.2 else (max(1, s.repeats // 5) if first < 2 else 0)
+        times[label] = (median_time(fn, reps, warmup=0) if reps else first, max(reps, 1))
+        if label == "fd_newton grouped":
+            H_grouped = as_array(H)
+    if dense_fits:
+        H_dense = as_array(dense())
+        err = np.abs(H_grouped - H_dense).max() / np.abs(H_dense).max()
+        diff = f"max |H_grouped − H_dense| / max |H_dense| = {err:.1e}"
+    else:
+        diff = "dense not timed"
+        bench.add(Row("finite_differences", case, "fd_newton dense", "hessian_approximation",
+                      x=obj.n, note=f"not timed: {2 * obj.n} gradient calls of {t_grad:.3g} s "
+                      f"exceed the {s.fd_budget:g} s budget"))  # fmt: skip
+    calls = {"ours hess": "", "fd_newton dense": f"{2 * obj.n} gradient calls",
+             "fd_newton grouped": f"{2 * min(2 * obj.bandwidth + 1, obj.n)} gradient calls "
+             f"(b = {obj.bandwidth}); {diff}"}  # fmt: skip
+    for label, (t, reps) in times.items():
+        bench.add(Row("finite_differences", case, label, "hessian_approximation", t, x=obj.n,
+                      repeats=reps, note=calls[label]))  # fmt: skip
+    for slow, fast in (("fd_newton grouped", "fd_newton dense"), ("fd_newton dense", "ours hess"),
+                       ("fd_newton grouped", "ours hess")):  # fmt: skip
+        if slow not in times or fast not in times:
+            continue
+        bench.add(Row("finite_differences", case, f"{slow} / {fast}",
+                      "ratio hessian_approximation", x=obj.n,
+                      ratio=times[slow][0] / times[fast][0], baseline=fast))  # fmt: skip
+    wanted = ("newton", "fd_newton dense", "fd_newton grouped")
+    runs = _timed_solves(bench, s, obj, case, [r for r in FD_RUNS if r[0] in wanted])
+    _add_solve_rows(bench, case, runs, x=obj.n, note=f"{m} control points per joint")
+    _ratio_rows(bench, s, case, runs, (
+        ("fd_newton grouped", "fd_newton dense", None),
+        ("fd_newton dense", "newton", None),
+        ("fd_newton grouped", "newton", None),
+    ), x=obj.n)  # fmt: skip
 
 
 # -- scaling ----------------------------------------------------------------------------
@@ -582,6 +727,58 @@ def bench_memory(bench: Bench, s: Settings) -> None:
                   f"{r['base_kib'] / 1024:.0f} MiB (VmHWM)"))  # fmt: skip
 
 
+# -- threads ----------------------------------------------------------------------------
+
+_BUSY_LOOP = "while True:\n    pass\n"
+
+
+@contextlib.contextmanager
+def busy_loops(count: int):
+    """``count`` busy-loop child processes for the duration of the block, then stopped (each
+    by its own handle: nothing else is touched)."""
+    procs = [subprocess.Popen([sys.executable, "-c", _BUSY_LOOP]) for _ in range(count)]
+    try:
+        time.sleep(0.3)  # let them start spinning before the timing begins
+        yield procs
+    finally:
+        for proc in procs:
+            proc.kill()
+        for proc in procs:
+            proc.wait()
+
+
+def bench_threads(bench: Bench, s: Settings) -> None:
+    for name in s.thread_cases:
+        _threads_case(bench, s, name)
+
+
+def _threads_case(bench: Bench, s: Settings, name: str) -> None:
+    """obj.hess at x0 with the kernels on one thread and on every core, timed in alternation,
+    idle and then under one busy loop per core (a loaded machine, where threads compete)."""
+    cores = os.cpu_count() or 1
+    objs = {1: _build(name, threads=1), cores: _build(name, threads=cores)}
+    x = objs[1].x0
+    fns = [functools.partial(objs[k].hess, x) for k in objs]
+    for load in ("idle", "loaded"):
+        bench.progress(f"threads: {name} {load}")
+        if load == "idle":
+            medians, reps = paired_medians(fns, min_time=s.min_time)
+        else:
+            with busy_loops(cores):
+                medians, reps = paired_medians(fns, min_time=s.min_time)
+        note = f"{cores} busy-loop processes" if load == "loaded" else "no other load"
+        for k, t in zip(objs, medians, strict=True):
+            bench.add(Row("threads", name, f"ours threads={k}", f"eval_grad_hess {load}", t,
+                          x=k, repeats=reps, note=note))  # fmt: skip
+        if len(objs) > 1:
+            bench.add(Row("threads", name, f"ours threads={cores} / threads=1",
+                          f"ratio eval_grad_hess {load}", x=cores, ratio=medians[1] / medians[0],
+                          baseline="ours threads=1", note=note))  # fmt: skip
+    if len(objs) == 1:
+        bench.add(Row("threads", name, "ours threads=1", "eval_grad_hess",
+                      note="one core: no threaded kernels to compare"))  # fmt: skip
+
+
 RUNNERS = {
     "casadi": bench_casadi,
     "pinocchio": bench_pinocchio,
@@ -589,6 +786,7 @@ RUNNERS = {
     "scaling_control_points": bench_scaling_control_points,
     "scaling_bodies": bench_scaling_bodies,
     "memory": bench_memory,
+    "threads": bench_threads,
 }
 
 

@@ -37,6 +37,7 @@ SECTION_TITLES = {
     "scaling_control_points": "Time per Newton iteration against the number of parameters",
     "scaling_bodies": "Evaluation time against the number of bodies (serial chain)",
     "memory": "Peak resident memory",
+    "threads": "Kernels on one thread and on every core, idle and under load",
 }
 
 
@@ -66,8 +67,9 @@ def summary_markdown(bench: benches.Bench, settings, info: dict, quick: bool, wa
         "",
         "Every ratio is ours / the peer's, from medians measured one after the other in this "
         "one process (`lienewton bench" + (" --quick" if quick else "") + "`).  Our code ran "
-        "on one thread, as the peers.  A ratio marked ≥ is a lower bound: the slower "
-        "side ended at its time budget before converging.",
+        "on one thread, as the peers, except in the threads section.  A ratio marked ≥ is "
+        "a lower bound: the slower side ended at its time budget before converging; ≤ an "
+        "upper bound: the baseline did.",
         "",
         "Machine: " + ", ".join(f"{k} {v}" for k, v in info.items()),
         "",

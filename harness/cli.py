@@ -88,23 +88,6 @@ def command(name: str, help: str, *args: _Arg) -> Callable[[Handler], Handler]:
 # --------------------------------------------------------------------------- commands
 
 
-@command("info", "list the bundled models: joints, actuators, equality constraints")
-def _info(args: argparse.Namespace) -> int:
-    paths = models.bundled_models()
-    if not paths:
-        print(f"no bundled models found in {models.bundled.bundled_dir()}")
-        return 0
-    print(f"{len(paths)} bundled model(s) in {models.bundled.bundled_dir()}:")
-    for path in paths:
-        model = models.load_mjcf(path)
-        joints = ", ".join(model.joint_names) or "-"
-        print(
-            f"{path.name}: {model.n} joints ({joints}), {len(model.actuators)} actuators, "
-            f"{len(model.equalities)} equality constraints"
-        )
-    return 0
-
-
 # Options shared by ``solve`` and ``compare``.
 _PROBLEM_ARGS = (
     arg("problem", metavar="PROBLEM", help="bundled problem name or path to a TOML file"),
@@ -187,29 +170,73 @@ def _problems(args: argparse.Namespace) -> int:
     "solve",
     "optimise one problem with one solver and print the result",
     *_PROBLEM_ARGS,
-    arg("--solver", required=True, metavar="NAME",
-        help=f"one of: {', '.join(solvers.METHODS)}"),
+    arg("--solver", default="newton", metavar="NAME",
+        help=f"one of: {', '.join(solvers.METHODS)} (default: newton)"),
     arg("--max-time", type=float, metavar="S", help="wall-clock budget, s (default: none)"),
     arg("--json", action="store_true",
         help="print one JSON object (schema lienewton.solve/1) on stdout, nothing else"),
+    arg("--refine", type=float, metavar="RTOL",
+        help="then re-solve with the knot spans halved, warm-started by knot insertion, "
+             "until J changes by at most RTOL relative; print each level and the estimated "
+             "continuous J (with --json: key 'refinement'; --max-time covers all levels)"),
 )  # fmt: skip
 def _solve(args: argparse.Namespace) -> int:
     (solver,) = _check_solvers([args.solver])
     _check_limits(args)
     # In JSON mode stdout carries the one object only: stray prints go to stderr.
     quiet = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
+    if args.refine is not None:
+        _check_refine(args.refine)
+    refined = None
     with quiet:
         obj = _load(args)
-        result = _run(obj, solver, args)
+        if args.refine is None:
+            result = _run(obj, solver, args)
+        else:
+            refined = _refine(obj, solver, args)
+            obj, result = refined.obj, refined.result
     if args.json:
-        max_iter = solvers.default_max_iter(solver) if args.max_iter is None else args.max_iter
+        max_iter = args.max_iter
+        if max_iter is None:
+            max_iter = solvers.default_max_iter(solver, obj.n)
         record = report.solve_record(
             obj, solver, result, tol=args.tol, max_iter=max_iter, max_time=args.max_time
         )
+        if refined is not None:  # schema stays lienewton.solve/1: one added key
+            record["refinement"] = refined.to_json()
         print(report.dumps(record))
     else:
         print(report.format_result(obj.problem.name, solver, result, tol=args.tol))
-    return 0 if result.success else NOT_CONVERGED_EXIT
+        if refined is not None:
+            print("\n".join(refined.lines()))
+    # the hardware's ranges are soft limits in the cost, so an optimum may still leave
+    # them: say so, by actuator and time (on stderr with --json, which keeps stdout clean)
+    if np.all(np.isfinite(result.x)) and getattr(obj.model, "actuators", ()):
+        from harness import validate as validation
+
+        out = sys.stderr if args.json else sys.stdout
+        for clamp in validation.plan_limits(obj, result.x):
+            print(f"outside range: {clamp.line()}", file=out)
+        for line in getattr(obj.model, "ignored", ()):
+            print(f"ignored: {line}", file=out)
+    ok = result.success if refined is None else refined.converged
+    return 0 if ok else NOT_CONVERGED_EXIT
+
+
+def _check_refine(rtol: float) -> None:
+    from harness import refine
+
+    if not (math.isfinite(rtol) and refine.MIN_RTOL <= rtol < 1):
+        raise UsageError(f"--refine: got {rtol!r}, expected a relative change RTOL in "
+                         f"[{refine.MIN_RTOL:g}, 1) (J's quadrature error is ~1e-8)")  # fmt: skip
+
+
+def _refine(obj, solver: str, args: argparse.Namespace):
+    """``solve --refine RTOL``: :func:`harness.refine.refine` from the loaded objective."""
+    from harness import refine
+
+    return refine.refine(obj, rtol=args.refine, method=solver, tol=args.tol, max_time=args.max_time,
+                         max_iter=args.max_iter)  # fmt: skip
 
 
 @command(
@@ -220,6 +247,8 @@ def _solve(args: argparse.Namespace) -> int:
         help=f"wall-clock budget per run, s (default: {COMPARE_MAX_TIME:g})"),
     arg("--solvers", default=",".join(solvers.METHODS), metavar="A,B,...",
         help="comma-separated solver names (default: all)"),
+    arg("--progress", action="store_true",
+        help="show the progress bar on stderr even when stderr is not a terminal"),
 )  # fmt: skip
 def _compare(args: argparse.Namespace) -> int:
     names = _check_solvers([s.strip() for s in args.solvers.split(",") if s.strip()])
@@ -227,7 +256,13 @@ def _compare(args: argparse.Namespace) -> int:
         raise UsageError(f"--solvers: no solver given; valid solvers: {', '.join(solvers.METHODS)}")
     _check_limits(args)
     obj = _load(args)
-    runs = [(name, _run(obj, name, args)) for name in names]
+    runs = []
+    # one tick per run on stderr (report.progress_bar: shown on a terminal or with --progress)
+    with report.progress_bar(len(names), enabled=True if args.progress else None) as bar:
+        for name in names:
+            bar.set_description_str(f"{obj.problem.name}/{name}")
+            runs.append((name, _run(obj, name, args)))
+            bar.update(1)
     p = obj.problem
     print(
         f"{p.name}: {len(obj.joint_names)} joints, {obj.spline.n_ctrl} control points, "
@@ -239,31 +274,68 @@ def _compare(args: argparse.Namespace) -> int:
 
 @command(
     "validate",
-    "check a plan in MuJoCo: open-loop replay, mj_inverse, and J on a finer quadrature",
+    "check a plan in MuJoCo: replay, inverse dynamics, J on a finer quadrature, and a verdict",
     arg("target", metavar="RESULT_OR_PROBLEM",
         help="a JSON file written by `solve --json`, or a problem (solved with newton first)"),
     arg("--timestep", type=float, default=2e-3, metavar="DT",
         help="replay timestep, s (default 0.002; the replay also runs at DT/2)"),
+    arg("--torque-hold", choices=("stage", "midpoint", "start"), default="stage",
+        help="stage (default): u set at every RK4 stage's own time; midpoint/start: a "
+             "controller that holds its command over each step (u at its midpoint/start)"),
+    arg("--window", type=float, default=0.1, metavar="W",
+        help="s between restarts of the windowed replay from the plan (default 0.1)"),
+    arg("--threshold", action="append", default=[], metavar="NAME=VALUE",
+        help="override a verdict threshold (repeatable), e.g. replay_error=1e-3; names: "
+             "inverse_dynamics, cost_relative_difference, replay_error, windowed_defect, "
+             "loop_residual, clamped"),
+    arg("--json", action="store_true",
+        help="print one JSON object (schema lienewton.validate/1) on stdout, nothing else"),
 )  # fmt: skip
 def _validate(args: argparse.Namespace) -> int:
+    """Exit 0 on a PASS verdict, 1 on FAIL (NOT_CONVERGED_EXIT), 2 on a user error."""
     from harness import validate as validation
 
-    target = Path(args.target)
-    if target.suffix == ".json":
-        obj, x = _plan_from_json(target)
-    else:
-        obj = problems.build(problems.load_problem(args.target))
-        result = solvers.minimize(obj, method="newton")
-        print(report.format_result(obj.problem.name, "newton", result, tol=1e-2))
-        if not result.success:
-            raise UsageError(f"{obj.problem.name}: newton did not converge; nothing to validate")
-        x = result.x
     if not args.timestep > 0:
         raise UsageError(f"--timestep: got {args.timestep}, expected a positive time in s")
-    v = validation.validate(obj, x, args.timestep)
-    for line in v.lines():
-        print(line)
-    return 0
+    if not args.window > 0:
+        raise UsageError(f"--window: got {args.window}, expected a positive time in s")
+    thresholds = {}
+    for item in args.threshold:
+        name, sep, value = item.partition("=")
+        try:
+            thresholds[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise UsageError(f"--threshold: got {item!r}, expected NAME=NUMBER, e.g. "
+                             "replay_error=1e-3")  # fmt: skip
+    try:
+        validation.check_thresholds(thresholds)
+    except LieNewtonError as e:
+        raise UsageError(f"--threshold: {e}") from None
+    # In JSON mode stdout carries the one object only: the solve's line goes to stderr.
+    quiet = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
+    with quiet:
+        target = Path(args.target)
+        if target.suffix == ".json":
+            obj, x = _plan_from_json(target)
+        else:
+            obj = problems.build(problems.load_problem(args.target))
+            result = solvers.minimize(obj, method="newton")
+            print(report.format_result(obj.problem.name, "newton", result, tol=1e-2))
+            if not result.success:
+                raise UsageError(
+                    f"{obj.problem.name}: newton did not converge; nothing to validate"
+                )
+            x = result.x
+        v = validation.validate(obj, x, args.timestep, torque_hold=args.torque_hold,
+                                window=args.window, thresholds=thresholds)  # fmt: skip
+    if args.json:
+        print(json.dumps(v.to_json(), allow_nan=False))
+    else:
+        for line in v.lines():
+            print(line)
+    return 0 if v.verdict == "pass" else NOT_CONVERGED_EXIT
 
 
 def _plan_from_json(path: Path):
@@ -288,7 +360,7 @@ def _plan_from_json(path: Path):
 
 
 # Commands that live in their own modules register themselves on import.
-from harness import bench_cmd, paper_cmd, sweep_cmd  # noqa: E402, F401
+from harness import bench_cmd, bench_history, info_cmd, paper_cmd, report_cmd, sweep_cmd, sweep_report_cmd  # noqa: E402, F401, I001, E501
 
 # --------------------------------------------------------------------------- entry point
 
@@ -326,6 +398,11 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+# Commands that run the compiled kernels: main() compiles them (or loads them from numba's
+# cache) before the command starts, so no budget or timing ever includes a compilation.
+KERNEL_COMMANDS = frozenset({"solve", "compare", "validate", "report", "paper", "sweep", "bench"})
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit code."""
     parser = build_parser()
@@ -335,6 +412,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else ERROR_EXIT)
     try:
+        if args.command in KERNEL_COMMANDS:
+            from dynamics import compiled
+
+            compiled.warm_up()
         return int(args.handler(args))
     except (LieNewtonError, SolverError) as exc:
         if args.debug:

@@ -1,7 +1,7 @@
 """The `lienewton paper` command (registered with harness.cli.command).
 
-``lienewton paper [--out DIR] [--force] [--quick] [--budget S]`` runs the paper's three case
-studies (section VI: the two-link arm, the exactly actuated closed chain, the rower) with
+``lienewton paper [--out DIR] [--force] [--quick] [--budget S] [--progress]`` runs the paper's
+three case studies (section VI: the two-link arm, the exactly actuated closed chain, the rower) with
 every solver in :data:`solvers.METHODS`, each run with a wall-clock budget, validates the
 best converged solution of each problem in MuJoCo, and writes a report folder
 (:mod:`harness.reports`, default ``reports/paper``) whose ``summary.md`` ends with a
@@ -15,8 +15,20 @@ time it was reached. A problem that cannot be built is listed with the error, ne
 numbers. The closed chains are replayed with their loops as stiff equality constraints
 (:mod:`harness.validate`).
 
+After the runs, each problem's converged Newton optimum is refined toward the continuous
+optimum (:func:`harness.refine.refine`: knot spans halved, warm-started by exact knot
+insertion, until J changes by less than :data:`REFINE_RTOL`), within the per-run budget for
+each problem; ``summary.md`` (section "Refinement toward the continuous optimum") and stdout
+state the gap of the bundled resolution to the finest J and to the extrapolated estimate,
+with the refinement's status (``budget_exhausted`` when the budget ran out first).
+
 ``--quick`` (for tests) runs only the paper's three methods (steepest descent, modified
-Newton, BFGS) with a 5 s budget each.
+Newton, BFGS) with a 5 s budget each. ``--progress`` shows the stderr progress bar even when
+stderr is not a terminal.
+
+This is ``lienewton report`` (:func:`harness.report_cmd.run_report`, the one pipeline: solve,
+validate, write, print) on the paper's problems with every solver, plus
+:func:`paper_comparison`.
 
 Exit codes: 0 when the job completed (unsupported problems included), 1 when a run or a
 problem failed unexpectedly (the report is still written, the failure listed), 2 on a
@@ -26,25 +38,22 @@ usage error (e.g. the report folder exists and ``--force`` was not given).
 from __future__ import annotations
 
 import argparse
-import math
-import time
 from pathlib import Path
 
 import solvers
-from harness import report
-from harness.cli import UsageError, arg, command
-from models import problem as problems
-from models.errors import LieNewtonError, ProblemError
+from harness import report_cmd
+from harness.cli import arg, command
+from harness.report_cmd import FD_BUDGET, FD_METHODS, MAX_ITER, QUICK_BUDGET, TOL  # noqa: F401
 
 PAPER_PROBLEMS = ("two_link", "closed_chain", "rower")
 DEFAULT_OUT = Path("reports") / "paper"
-DEFAULT_BUDGET = 30.0  # s per run
-QUICK_BUDGET = 5.0
+DEFAULT_BUDGET = report_cmd.DEFAULT_BUDGET  # s per run
 QUICK_SOLVERS = ("steepest_descent", "newton", "bfgs")
-TOL = 1e-2  # the paper's ‖g_k‖ < 10⁻²
-MAX_ITER = 1000  # per run; the budget decides first for the slow methods
-FD_BUDGET = 10.0  # s, cap per finite-difference run (fd_newton, fd_bfgs)
-FD_METHODS = ("fd_newton", "fd_bfgs")
+REFINE_RTOL = 1e-4  # relative change of J between levels that ends a refinement
+# Wall-clock budget of each problem's refinement, s (all its levels): the two-link refines in
+# about 2 s; the closed chains stop at this budget with their estimate, so that the whole
+# job stays near its warm target (two 30 s budgets made the refinement cost about 60 s).
+REFINE_BUDGET = 10.0
 
 # The paper's numbers, section VI and Table I: problem -> solver -> (iterations, time s, outcome).
 # "—" where the paper gives no figure. Its times are on a 392 MHz Pentium II.
@@ -68,50 +77,10 @@ PAPER_LABELS = {
     "steepest_descent": "Steepest descent",
     "newton": "Modified Newton",
     "bfgs": "BFGS quasi-Newton",
-    "fd_newton": "Newton, finite-difference Hessian (not in the paper)",
+    "fd_newton": "Newton, Hessian by differences of the analytic gradient (not in the paper)",
+    "fd_newton_f": "Newton, Hessian from values of J, N&W eq. 8.9 (not in the paper)",
     "fd_bfgs": "BFGS, finite-difference gradient (not in the paper)",
 }
-
-
-def _solve_problem(writer, name: str, names: list[str], budget: float, debug: bool) -> bool:
-    """Run every solver on one problem and add it to the report; False on a real failure."""
-    from harness import validate as validation
-
-    try:
-        problem = problems.load_problem(name)
-    except LieNewtonError as e:
-        if debug:
-            raise
-        writer.add_unsupported(name, str(e), names, status="error")
-        return False
-    try:
-        obj = problems.build(problem)
-    except ProblemError as e:
-        if debug:
-            raise
-        writer.add_unsupported(name, str(e), names, status="error")
-        return False
-    runs, failures = [], []
-    for solver in names:
-        try:
-            cap = min(budget, FD_BUDGET) if solver in FD_METHODS else budget
-            runs.append((solver, solvers.minimize(obj, method=solver, tol=TOL,
-                                                  max_iter=MAX_ITER, max_time=cap)))  # fmt: skip
-        except Exception as e:  # one broken run must not lose the others
-            if debug:
-                raise
-            failures.append((solver, f"{type(e).__name__}: {e}"))
-    p = writer.add_problem(name, obj, runs)
-    p.failures = failures
-    best = p.shown()
-    if best is None or not best[3]:
-        p.validation_note = "no run converged; the best point shown is not validated"
-    else:
-        try:
-            p.validation = validation.validate(obj, best[2])
-        except ProblemError as e:  # e.g. the replay of closed chains
-            p.validation_note = f"not yet supported: {e}"
-    return not failures
 
 
 def paper_comparison(writer) -> str:
@@ -160,6 +129,65 @@ def paper_comparison(writer) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
+def refinement_section(writer, budget: float, rtol: float = REFINE_RTOL) -> tuple[str, list[str]]:
+    """Refine each problem's converged Newton optimum; (Markdown section, stdout lines).
+
+    Args:
+        writer: the report writer, its problems solved (``p.runs`` holds the Newton run).
+        budget: wall-clock budget of each problem's refinement, s (all its levels).
+        rtol: the refinement's stopping change.
+    """
+    from harness import refine, reports
+
+    headers = ("Problem", "Bundled ctrl pts", "Bundled J", "Finest ctrl pts", "Finest J",
+               "Estimate J*", "Gap to finest", "Gap to estimate", "Levels", "Time (s)",
+               "Status")  # fmt: skip
+    rows, lines = [], []
+    for p in writer.problems:
+        r = dict(p.runs).get("newton") if p.solved else None
+        if r is None or not r.success:
+            rows.append((p.name, *("—",) * 9, "no converged Newton run"))
+            lines.append(f"refinement {p.name}: not run (no converged Newton run)")
+            continue
+        try:
+            ref = refine.refine(p.obj, rtol=rtol, method="newton", tol=TOL, max_time=budget,
+                                max_iter=MAX_ITER, coarse=r)  # fmt: skip
+        except Exception as e:  # the report keeps its other figures
+            rows.append((p.name, *("—",) * 9, f"error: {type(e).__name__}: {e}"))
+            lines.append(f"refinement {p.name}: error: {type(e).__name__}: {e}")
+            continue
+        first, last = ref.levels[0], ref.levels[-1]
+        gap_f = (first.fun - ref.fun) / abs(ref.fun)
+        g, known = ref.gap(0), ref.estimate is not None and ref.error_estimate is not None
+        est = f"{ref.estimate:.8g} ± {ref.error_estimate:.2g}" if known else "—"
+        # the gap's uncertainty is the estimate's: (J_0 − J*)/J* with J* ± error
+        gap_e = (f"{100 * g:.3g} ± {100 * ref.error_estimate / abs(ref.estimate):.2g} %"
+                 if known and g is not None else "—")  # fmt: skip
+        rows.append((p.name, str(first.control_points), f"{first.fun:.8g}",
+                     str(last.control_points), f"{ref.fun:.8g}", est, f"{100 * gap_f:.3g} %",
+                     gap_e, str(len(ref.levels)), f"{ref.wall_time:.1f}",
+                     ref.status))  # fmt: skip
+        lines.append(f"refinement {p.name}: {first.control_points} control points J = "
+                     f"{first.fun:.8g} is {100 * gap_f:.3g} % above J = {ref.fun:.8g} at "
+                     f"{last.control_points} ({ref.status}, {ref.wall_time:.1f} s); "
+                     f"estimate J* = {est}, gap {gap_e}")  # fmt: skip
+    md = [
+        "## Refinement toward the continuous optimum",
+        "",
+        "Each problem's Newton optimum at its bundled resolution, re-solved with the knot spans "
+        "halved (warm-started by exact knot insertion, so J cannot rise) until J changes by "
+        f"less than {rtol:g} relative, within {budget:g} s per problem. Gap: how far the "
+        "bundled J lies above the finest level's J and above the extrapolated continuous "
+        "optimum (Richardson from the last three converged levels; `harness/refine.py`). A "
+        "status other than `converged` means the budget or a limit ended the refinement "
+        "first: the finest J is then an upper bound on the continuous optimum, not its value.",
+        "",
+        reports.markdown_table(headers, rows, "<>>>>>>>>><"),
+        "",
+    ]
+    return "\n".join(md), lines
+
+
 @command(
     "paper",
     "run the paper's case studies with every solver and write a report folder",
@@ -171,50 +199,26 @@ def paper_comparison(writer) -> str:
     arg("--budget", type=float, metavar="S",
         help=f"wall-clock budget per run, s (default: {DEFAULT_BUDGET:g}, "
              f"{QUICK_BUDGET:g} with --quick)"),
+    report_cmd.PROGRESS_ARG,
 )  # fmt: skip
 def _paper(args: argparse.Namespace) -> int:
-    from harness import reports
-
-    budget = args.budget
-    if budget is None:
-        budget = QUICK_BUDGET if args.quick else DEFAULT_BUDGET
-    if not (math.isfinite(budget) and budget > 0):
-        raise UsageError(f"--budget: got {budget!r}, expected a time > 0 s")
+    budget = report_cmd.check_budget(args.budget, args.quick)
     names = [n for n in (QUICK_SOLVERS if args.quick else solvers.METHODS) if n in solvers.METHODS]
-    debug = bool(getattr(args, "debug", False))
-    writer = reports.ReportWriter(
-        args.out, force=args.force, title="lienewton paper: the case studies of Lee et al. 2005",
-        tol=TOL,
+    note = " (--quick)" if args.quick else ""
+    refined: list[str] = []
+
+    def refinement(writer) -> str:
+        md, lines = refinement_section(writer, min(budget, REFINE_BUDGET))
+        refined.extend(lines)
+        return md
+
+    outcome = report_cmd.run_report(
+        PAPER_PROBLEMS, names, out=args.out, force=args.force,
+        title="lienewton paper: the case studies of Lee et al. 2005", budget=budget,
+        debug=bool(getattr(args, "debug", False)), progress=True if args.progress else None,
+        sections=lambda writer, t: [paper_comparison(writer), refinement(writer),
+                                    report_cmd.settings_section(names, budget, t, note)],
     )  # fmt: skip
-    start = time.perf_counter()
-    ok = True
-    for name in PAPER_PROBLEMS:
-        ok &= _solve_problem(writer, name, names, budget, debug)
-    solve_time = time.perf_counter() - start
-    writer.add_section(paper_comparison(writer))
-    writer.add_section(
-        "## Settings\n\n"
-        f"- solvers: {', '.join(names)}{' (--quick)' if args.quick else ''}\n"
-        f"- budget per run: {budget:g} s ({FD_BUDGET:g} s at most for "
-        f"{', '.join(FD_METHODS)}); at most {MAX_ITER} iterations; tol ‖g‖ < {TOL:g}\n"
-        f"- solving and validation took {solve_time:.1f} s\n"
-    )
-    summary = writer.write()
-    for p in writer.problems:
-        print()
-        if not p.solved:
-            label = "not yet supported" if p.status == reports.NOT_SUPPORTED else "error"
-            print(f"{p.name}: {label}: {p.message}")
-            continue
-        o = p.obj
-        print(f"{p.name}: {len(o.joint_names)} joints, {o.spline.n_ctrl} control points, "
-              f"degree {o.spline.degree}, {o.n} free parameters; tol {TOL:g}, "
-              f"budget {budget:g} s per run")  # fmt: skip
-        if p.runs:
-            print(report.format_comparison(p.runs))
-        for n, msg in p.failures:
-            print(f"{n}: error: {msg}")
-    print()
-    print(f"total {time.perf_counter() - start:.1f} s")
-    print(f"summary: {summary}")
-    return 0 if ok else 1
+    for line in refined:  # after the tables: the gap of each bundled resolution
+        print(line)
+    return 0 if outcome.ok else 1

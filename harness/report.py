@@ -9,6 +9,9 @@ JSON: :func:`solve_record` is the machine-readable record of one run (schema
 :func:`to_jsonable`, which turns numpy values into plain Python ones and every NaN or ±inf
 into ``null``, so the output is strict JSON (``json.dumps(..., allow_nan=False)``).
 
+Progress: :func:`progress_bar` is the tqdm bar on stderr of ``compare``, ``report`` and
+``paper`` (one tick per solver run); stdout never carries it.
+
 Units: control points and knots as the project uses them inside, radians (hinges) or metres
 (slides) and seconds; never the degrees of the problem files.
 """
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -220,3 +224,33 @@ def format_result(problem: str, solver: str, result: Result, tol: float | None =
     ]
     width = max(len(k) for k, _ in lines) + 1
     return "\n".join(f"{k + ':':<{width}} {v}" for k, v in lines)
+
+
+# --------------------------------------------------------------------------- progress
+
+
+def stderr_is_terminal() -> bool:
+    """True when stderr is an interactive terminal (a replaced stream without isatty: no)."""
+    isatty = getattr(sys.stderr, "isatty", None)
+    try:
+        return bool(isatty and isatty())
+    except ValueError:  # a closed stream
+        return False
+
+
+def progress_bar(total: int, *, desc: str = "", enabled: bool | None = None):
+    """A tqdm bar on stderr, one tick per solver run (``unit="run"``); use it with ``with``.
+
+    Args:
+        total: the number of runs.
+        desc: the first label; callers set ``problem/solver`` before each run.
+        enabled: None shows the bar only when stderr is a terminal (a log file or a pipe
+            would get one line per refresh), True always (``--progress``), False never.
+    """
+    from tqdm import tqdm
+
+    show = stderr_is_terminal() if enabled is None else enabled
+    return tqdm(
+        total=total, desc=desc, unit="run", file=sys.stderr, disable=not show,
+        dynamic_ncols=True, leave=True,
+    )  # fmt: skip

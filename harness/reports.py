@@ -284,9 +284,27 @@ class Poses:
 
 
 def mujoco_model(obj):
-    """The MuJoCo model of ``obj``'s MJCF file."""
+    """The compiled MuJoCo model of ``obj``'s model, as lienewton's loader compiles it.
 
-    return mujoco.MjModel.from_xml_path(obj.model.source)
+    ``models.mjcf.compile_source`` when it exists (a URDF whose meshes are missing compiles
+    without them, as the loader does), else MuJoCo's own parser; a model loaded from a
+    string (no file) is compiled from its ``xml``.
+
+    Raises:
+        ValueError: the model has neither a file nor its text (nothing to compile).
+        ModelError, ValueError: MuJoCo cannot compile it.
+    """
+    from models import mjcf
+
+    source = obj.model.source if obj.model.source is not None else obj.model.xml
+    if source is None:
+        raise ValueError(f"model {obj.model.name!r} has no file and no MJCF text")
+    compile_source = getattr(mjcf, "compile_source", None)
+    if compile_source is not None:
+        return compile_source(source)
+    if obj.model.source is None:
+        return mujoco.MjModel.from_xml_string(source)
+    return mujoco.MjModel.from_xml_path(source)
 
 
 def body_poses(m, qpos: np.ndarray) -> Poses:
@@ -332,7 +350,12 @@ def torque_labels(obj, nu: int) -> list[str]:
     model = obj.model
     acts = getattr(model, "actuators", ())
     if len(acts) == nu:
-        return [a.name or model.joint_names[a.joint] for a in acts]
+        # an unnamed actuator is named after what it drives (joint -1: a tendon)
+        return [
+            a.name
+            or (model.joint_names[a.joint] if a.joint >= 0 else f"tendon {a.tendon or k}")
+            for k, a in enumerate(acts)
+        ]
     if len(obj.joint_names) == nu:
         return list(obj.joint_names)
     return [f"u{k}" for k in range(nu)]
@@ -819,8 +842,8 @@ class ReportWriter:
                 m = mujoco_model(p.obj)
                 _positions(p.obj, m, p.obj.x0, np.zeros(1))
                 mj_models[p.name] = m
-            except (ValueError, OSError) as e:  # e.g. a closed chain's plan is not a qpos
-                notes[p.name] = f"body poses not drawn: {e}"
+            except (ValueError, OSError, LieNewtonError) as e:  # the plan is not a qpos, or
+                notes[p.name] = f"body poses not drawn: {e}"  # the model does not compile
             plots = {}
             if p.runs:
                 plots["convergence"] = lambda path, p=p: plot_convergence(path, p, self.tol)
@@ -834,7 +857,16 @@ class ReportWriter:
                     )
             for kind, draw in plots.items():
                 fname = f"{kind}_{p.name}.png"
-                self.written.append(draw(self.path(fname)))
+                try:
+                    self.written.append(draw(self.path(fname)))
+                except Exception as e:  # noqa: BLE001 — a model the drawing code does not
+                    # know (meshes, many bodies, couplings) must not lose the whole report;
+                    # the summary says what is missing and why
+                    note = f"{kind} plot not drawn: {type(e).__name__}: {e}"
+                    notes[p.name] = f"{notes[p.name]}\n\n{note}" if p.name in notes else note
+                    if kind == "snapshots":  # the same poses feed the recording
+                        mj_models.pop(p.name, None)
+                    continue
                 files[p.name][kind] = fname
         self._save(RECORDING, lambda tmp: write_recording(tmp, self.problems, mj_models))
         text = self.summary_markdown(files, notes)

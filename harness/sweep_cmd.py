@@ -1,9 +1,12 @@
 """The `lienewton sweep` command (registered with harness.cli.command).
 
-The sweep file format and the CSV columns are documented in :mod:`harness.sweep`.
+The sweep file format is documented in :mod:`harness.sweep_spec`, the CSV columns in
+:mod:`harness.sweep_store`.
 Exit codes: 0 every run of the grid has a row; 1 the same, but some runs failed
 (status "error"); 2 a user error (bad sweep file, existing CSV without --resume or
 --force); 130 interrupted (Ctrl-C; the finished rows are kept, --resume goes on).
+Besides the results CSV it writes each run's iterations, a rerun recording and, at the
+end, profiles and a summary (see :mod:`harness.sweep`).
 """
 
 from __future__ import annotations
@@ -21,8 +24,8 @@ FAILED_RUNS_EXIT = 1
 
 @command(
     "sweep",
-    "run a grid of problems x solvers x splines x seeds, one CSV row per run",
-    arg("sweep", metavar="SWEEP.toml", help="sweep file (keys: see harness/sweep.py)"),
+    "run a grid of problems x solvers x splines x seeds: CSVs, recording, profiles",
+    arg("sweep", metavar="SWEEP.toml", help="sweep file (keys: see harness/sweep_spec.py)"),
     arg(
         "--workers",
         type=int,
@@ -46,9 +49,19 @@ FAILED_RUNS_EXIT = 1
         help="results file (default: the sweep's output, else reports/sweeps/<name>/results.csv)",
     ),
     arg("--force", action="store_true", help="overwrite an existing CSV"),
+    arg("--no-record", action="store_true",
+        help="no rerun recording (sweep.rrd) beside the CSV"),
+    arg("--no-report", action="store_true",
+        help="no profiles, summary.md or plots at the end (lienewton sweep-report writes "
+             "them later)"),
     arg("--quiet", action="store_true", help="no progress bar"),
-)
+    arg("--progress", action="store_true",
+        help="show the progress bar on stderr even when stderr is not a terminal "
+             "(default: only on a terminal)"),
+)  # fmt: skip
 def _sweep(args: argparse.Namespace) -> int:
+    if args.quiet and args.progress:
+        raise UsageError("--quiet and --progress exclude each other")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers: got {args.workers}, expected an integer >= 1")
     if args.workers is not None and args.scheduler is not None:
@@ -62,8 +75,10 @@ def _sweep(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             resume=args.resume,
             force=args.force,
-            progress=False if args.quiet else None,
+            progress=False if args.quiet else True if args.progress else None,
             log=lambda line: print(line, flush=True),
+            record=not args.no_record,
+            report=not args.no_report,
         )
     except sweeps.SweepInterrupted as exc:
         print(
@@ -77,6 +92,16 @@ def _sweep(args: argparse.Namespace) -> int:
         return INTERRUPTED_EXIT
     if outcome.discarded_bytes:
         print(f"discarded a torn last line ({outcome.discarded_bytes} bytes) of {outcome.path}")
+    if outcome.dropped_iterations:
+        print(
+            f"dropped {outcome.dropped_iterations} row(s) of {outcome.iterations} of runs "
+            "without a results row (they ran again)"
+        )
+    if outcome.missing_histories:
+        print(
+            f"note: {outcome.missing_histories} run(s) of {outcome.path} have no rows in "
+            f"{outcome.iterations} (written before it existed)"
+        )
     if outcome.foreign:
         print(f"note: {outcome.foreign} row(s) of {outcome.path} are not runs of this sweep")
     counts = ", ".join(f"{n} {status}" for status, n in outcome.statuses.items()) or "none"
@@ -84,4 +109,8 @@ def _sweep(args: argparse.Namespace) -> int:
         f"{outcome.total} runs ({outcome.ran} run now, {outcome.skipped} already done): "
         f"{counts}; results in {outcome.path}"
     )
+    if outcome.recording is not None:
+        print(f"recording: {outcome.recording}")
+    if "summary" in outcome.report:
+        print(f"summary and profiles: {outcome.report['summary']}")
     return FAILED_RUNS_EXIT if outcome.statuses.get(sweeps.ERROR_STATUS) else 0

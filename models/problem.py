@@ -7,13 +7,15 @@ file format, with every key (optional ones marked):
 .. code-block:: toml
 
     name = "two_link"             # optional; default: the file stem
-    mjcf = "two_link.xml"         # relative to this file (or absolute)
+    mjcf = "two_link.xml"         # relative to this file, absolute, or a file installed
+                                  # by a pip package: "package:DIST/PATH" (below)
     t_f = 1.0                     # s
     independent = ["shoulder", "elbow"]  # optional: the splined joints (closed chains)
     keyframe = "start"            # optional: MJCF keyframe fixing a loop's assembly mode
+    ignore = ["frictionloss"]     # optional: MJCF terms the plan and the replay leave out
 
     [start]                       # every independent joint; degrees (hinge), metres (slide)
-    shoulder = -90.0
+    shoulder = -90.0              # (or start = "home": an MJCF keyframe's pose)
     elbow = 0.0
 
     [end]
@@ -28,9 +30,14 @@ file format, with every key (optional ones marked):
     [quadrature]                  # optional
     points_per_span = 10          # Gauss–Legendre nodes per knot span
 
-    [cost]                        # optional
-    weights = { elbow = 2.0 }     # w_k of ∫ Σ w_k τ_k² dt, default 1
-    torque_limits = { elbow = 50.0 }  # soft limits, N·m or N
+    [hold]                        # optional: joints held still (an undriven gripper
+    finger = 0.0                  # finger, an object's slide), degrees or metres
+
+    [cost]                        # optional; names actuators (or the joint a single
+    weights = { elbow = 2.0 }     # actuator drives): w_k of ∫ Σ w_k f_k² dt, default 1
+    torque_limits = { elbow = 50.0 }  # soft limits on the actuator force, N·m or N;
+                                  # default: the actuator's forcerange (and gain·ctrlrange
+                                  # for an actuator without bias)
     limit_weight = 100.0          # μ of the soft-limit penalty
     range_weight = 1e6            # closed chains: μ of the dependent joints' soft ranges
 
@@ -51,6 +58,18 @@ file format, with every key (optional ones marked):
 
 Hinge angles are degrees in the file (MJCF's default unit) and radians
 everywhere inside the project.  Unknown keys are errors, never ignored.
+
+``mjcf = "package:robosuite-models/robosuite_models/assets/robots/arx5/robot.xml"`` names
+a file that the pip distribution ``robosuite-models`` installed, PATH relative to the
+folder it was installed into (site-packages), so a problem can use a robot shipped in a
+wheel wherever that wheel is installed; a missing distribution or file names the key.
+
+What the cost weighs: the *actuator forces* f (MuJoCo's ``actuator_force``, N·m or N per
+unit of the actuator's length), one per actuator in MJCF order; the joints receive
+τ = Aᵀf through the actuators' constant moment arms A (gear, or gear × fixed-tendon
+coefficients).  For a gear-1 motor on each joint f is the joint torque.  A model without
+actuators counts every joint as driven directly (f = τ).  ``[cost]`` tables name
+actuators, or a joint driven by exactly one actuator (the bundled problems do).
 """
 
 from __future__ import annotations
@@ -73,7 +92,8 @@ from models.model import Model
 
 _TOP = {
     "name", "mjcf", "t_f", "start", "end", "spline", "quadrature", "cost", "bounds",
-    "external_torques", "initial_guess", "terminal", "independent", "keyframe",
+    "external_torques", "initial_guess", "terminal", "independent", "keyframe", "ignore",
+    "hold",
 }  # fmt: skip
 # μ of a closed chain's dependent-joint soft ranges, (N·m)² per rad² (or m²): 0.01 rad
 # outside a range for 0.1 s then costs 10, against J of 10² (closed_chain) to 10⁴ (rower).
@@ -109,6 +129,10 @@ class Problem:
         terminal: (ρ_q, ρ_v) of a terminal penalty, freeing the end; None fixes it.
         independent: names of the splined joints; empty means every joint (trees).
         keyframe: MJCF keyframe whose pose picks the loops' assembly mode, or None.
+        ignore: MJCF terms left out of the plan and the replay (``models.mjcf.IGNORABLE``).
+        hold: joint name -> value (file units) of joints held still.
+        start_keyframe, end_keyframe: keyframe names when ``start``/``end`` named one
+            (their poses are read when the model is loaded).
         source: the TOML file, if any.
     """
 
@@ -131,6 +155,10 @@ class Problem:
     terminal: tuple[float, float] | None = None
     independent: tuple[str, ...] = ()
     keyframe: str | None = None
+    ignore: tuple[str, ...] = ()
+    hold: dict[str, float] = field(default_factory=dict)
+    start_keyframe: str | None = None
+    end_keyframe: str | None = None
     source: str | None = None
 
     def replace(self, **changes) -> Problem:
@@ -143,18 +171,52 @@ def bundled_problems() -> list[Path]:
     return sorted(p for p in bundled_dir().glob("*.toml") if p.is_file())
 
 
+def robot_problems() -> list[Path]:
+    """The problem files of ``models/robots/``: third-party robots that pip packages ship
+    (``mjcf = "package:..."``), sorted.  Not in :func:`bundled_problems`, since each needs
+    its package (the ``robots`` extra)."""
+    return sorted(p for p in (bundled_dir() / "robots").glob("*.toml") if p.is_file())
+
+
 def resolve_problem(name_or_path: str | os.PathLike) -> Path:
-    """A bundled problem name (``two_link``) or a path to a TOML file -> its path."""
+    """A bundled problem name (``two_link``, or a robot's such as ``arx5``) or a path to a
+    TOML file -> its path."""
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists() or os.sep in str(name_or_path):
         if not p.is_file():
             raise ProblemError(f"{p}: problem file not found")
         return p
-    for q in bundled_problems():
+    for q in bundled_problems() + robot_problems():
         if q.stem == str(name_or_path):
             return q
-    names = ", ".join(q.stem for q in bundled_problems()) or "none"
+    names = ", ".join(q.stem for q in bundled_problems() + robot_problems()) or "none"
     raise ProblemError(f"unknown problem {str(name_or_path)!r}; bundled problems: {names}")
+
+
+PACKAGE_PREFIX = "package:"
+
+
+def package_file(spec: str, where: str) -> Path:
+    """The file ``package:DIST/PATH`` names: PATH inside the install folder of DIST."""
+    import importlib.metadata
+
+    rest = spec[len(PACKAGE_PREFIX) :]
+    dist, _, rel = rest.partition("/")
+    if not dist or not rel:
+        raise ProblemError(
+            f"{where}: key 'mjcf': got {spec!r}, expected 'package:DIST/PATH' (a pip "
+            "distribution and a file path inside its install folder)"
+        )
+    try:
+        path = Path(str(importlib.metadata.distribution(dist).locate_file(rel)))
+    except importlib.metadata.PackageNotFoundError:
+        raise ProblemError(
+            f"{where}: key 'mjcf': the pip distribution {dist!r} is not installed "
+            f"(pip install {dist}); expected it to provide {rel}"
+        ) from None
+    if not path.is_file():
+        raise ProblemError(f"{where}: key 'mjcf': {dist!r} has no file {rel} ({path})")
+    return path
 
 
 def _number(where, key, v, *, positive=False, integer=False, finite=True):
@@ -222,7 +284,9 @@ def parse_problem(data: dict[str, Any], where: str, base: Path | None = None) ->
     if not isinstance(mjcf, str) or not mjcf:
         raise ProblemError(f"{where}: key 'mjcf': got {mjcf!r}, expected a file path")
     mpath = Path(mjcf)
-    if not mpath.is_absolute():
+    if mjcf.startswith(PACKAGE_PREFIX):
+        mpath = package_file(mjcf, where)
+    elif not mpath.is_absolute():
         base = (base or Path.cwd()).resolve()
         mpath = (base / mpath).resolve()
         if base not in mpath.parents:
@@ -272,14 +336,24 @@ def parse_problem(data: dict[str, Any], where: str, base: Path | None = None) ->
     name = data.get("name", Path(where).stem)
     if not isinstance(name, str):
         raise ProblemError(f"{where}: key 'name': got {name!r}, expected a string")
+    ignore = data.get("ignore", [])
+    if not (isinstance(ignore, list) and all(isinstance(v, str) for v in ignore)):
+        raise ProblemError(
+            f"{where}: key 'ignore': got {ignore!r}, expected a list of names such as "
+            '["frictionloss"]'
+        )
+    poses = {}
+    for key in ("start", "end"):  # a table of joint values, or the name of an MJCF keyframe
+        v = data[key]
+        poses[key] = (v, {}) if isinstance(v, str) else (None, _joint_table(where, key, v))
     num = functools.partial(_number, where)
     jt = functools.partial(_joint_table, where)
     return Problem(
         name=name,
         mjcf=str(mpath),
         t_f=float(num("t_f", data["t_f"], positive=True)),
-        start=jt("start", data["start"]),
-        end=jt("end", data["end"]),
+        start=poses["start"][1],
+        end=poses["end"][1],
         control_points=num(
             "spline.control_points", spline["control_points"], positive=True, integer=True
         ),
@@ -306,6 +380,10 @@ def parse_problem(data: dict[str, Any], where: str, base: Path | None = None) ->
         terminal=terminal,
         independent=tuple(independent),
         keyframe=keyframe,
+        ignore=tuple(ignore),
+        hold=jt("hold", data.get("hold", {})),
+        start_keyframe=poses["start"][0],
+        end_keyframe=poses["end"][0],
         source=where,
     )
 
@@ -366,18 +444,20 @@ def _to_si(joint_type: str, value):
 def build(problem: Problem, threads: int | None = None):
     """Load the model and assemble the objective of a problem.
 
-    A tree splines all its joints, each actuated.  A closed chain (MJCF equality
-    ``connect``/``weld``) splines its independent joints, named by the problem or, when
-    not, chosen among the actuated joints as the DOF-sized set with the best-conditioned
-    J_w at the reference pose (the keyframe, or qpos0); its torques are those of the
-    actuators (exactly or redundantly actuated).  Dependent joints with an MJCF range, or
-    named in [bounds], are kept in range by a soft penalty μ Σ max(0, |q − mid| − half)²
-    in the cost (μ = ``[cost] range_weight``), since control-point bounds cannot reach
-    them; the split still minimises only the weighted torques.
+    A tree splines all its joints, or, with couplings (MJCF joint/tendon equalities, the
+    problem's ``[hold]``), its independent joints; the couplings fix the others.  A closed
+    chain (MJCF equality ``connect``/``weld``) splines its independent joints, named by the
+    problem or, when not, chosen among the actuated joints as the DOF-sized set with the
+    best-conditioned J_w at the reference pose (the keyframe, or qpos0).  The stage's
+    outputs are the actuator forces (exactly or redundantly actuated).  Dependent joints
+    of a closed chain with an MJCF range, or named in [bounds], are kept in range by a
+    soft penalty μ Σ max(0, |q − mid| − half)² in the cost (μ = ``[cost] range_weight``),
+    since control-point bounds cannot reach them; the split still minimises only the
+    weighted forces.
 
     Returns:
         A :class:`dynamics.objective.TrajectoryObjective` with the loaded ``model``,
-        ``problem`` and, for a closed chain, ``loop`` attached.
+        ``problem``, ``loop`` (closed chains) and ``couplings`` (coupled trees) attached.
     Raises:
         ProblemError / ModelError: with the file and key at fault.
     """
@@ -385,21 +465,25 @@ def build(problem: Problem, threads: int | None = None):
     from dynamics.objective import TorqueCost, TrajectoryObjective, TreeTorques
 
     where = problem.source or problem.name
-    try:
-        model = load_mjcf(problem.mjcf)
-    except LieNewtonError as e:
-        raise ProblemError(f"{where}: key 'mjcf': {e}") from None
+    model = _load_model(problem, where)
     all_names = model.joint_names
-    if problem.keyframe is not None and problem.keyframe not in dict(model.keyframes):
-        raise ProblemError(
-            f"{where}: key 'keyframe': no keyframe {problem.keyframe!r} in {problem.mjcf}; "
-            f"keyframes are {[k for k, _ in model.keyframes]}"
-        )
-    loop = None
+    holds = _holds(problem, model, where)
+    couplings = [c for c in model.couplings if c.active] + holds
+    A, act_names, alias = _actuation(model, holds)
+    loop = coupled = None
     if model.equalities:
+        if couplings:
+            kinds = sorted({c.type for c in couplings})
+            raise ProblemError(
+                f"{where}: model {problem.mjcf} has connect/weld loops and {kinds} couplings; "
+                "a closed chain with joint/tendon equalities or [hold] is not supported yet "
+                "(expected one of the two)"
+            )
         loop = _closed_chain(problem, model, where)
         names = tuple(all_names[i] for i in loop.independent)
-        actuated = [a.joint for a in model.actuators]
+    elif couplings:
+        coupled = _couplings(problem, model, couplings, where)
+        names = tuple(all_names[i] for i in coupled.independent)
     else:
         names = all_names
         if problem.independent and set(problem.independent) != set(names):
@@ -407,22 +491,12 @@ def build(problem: Problem, threads: int | None = None):
                 f"{where}: key 'independent': a tree's independent joints are all of its "
                 f"joints {list(names)}, got {list(problem.independent)}"
             )
-        if model.actuators:
-            driven = {a.joint for a in model.actuators}
-            idle = [names[j] for j in range(model.n) if j not in driven]
-            if idle:
-                raise ProblemError(
-                    f"{where}: joints {idle} of {problem.mjcf} have no actuator; an "
-                    "underactuated tree cannot follow an arbitrary spline (add <motor> "
-                    "actuators)"
-                )
-        actuated = list(range(model.n))
+    if loop is None:
+        _check_actuated(problem, model, A, coupled, names, where)
     index = [model.joint_index(j) for j in names]
-    act_names = [all_names[j] for j in actuated]
-    kind = "independent joint"
     try:
-        q0 = _joint_vector(model, names, problem.start, where, "start", None, _to_si)
-        qf = _joint_vector(model, names, problem.end, where, "end", None, _to_si)
+        q0 = _pose(problem, model, names, "start", where)
+        qf = _pose(problem, model, names, "end", where)
     except ProblemError as e:
         if loop is None or problem.independent:
             raise
@@ -438,18 +512,14 @@ def build(problem: Problem, threads: int | None = None):
                 f"{where}: key '{label}.{names[j]}': pose {pose[j]:.6g} (SI units) is beyond "
                 f"±{MAX_POSE:g} rad or m; expected a joint position"
             )
-    akind = "actuated joint" if loop is not None else kind
-    w = _joint_vector(
-        model, act_names, problem.weights, where, "cost.weights", 1.0, lambda t, v: v, akind
-    )
+    w = _actuator_vector(act_names, alias, problem.weights, where, "cost.weights", None)
     if np.any(w <= 0):
         raise ProblemError(f"{where}: key 'cost.weights': expected weights > 0, got {w.tolist()}")
-    lim = _joint_vector(
-        model, act_names, problem.torque_limits, where, "cost.torque_limits", np.inf,
-        lambda t, v: v, akind,
-    )  # fmt: skip
+    lim = _actuator_vector(act_names, alias, problem.torque_limits, where, "cost.torque_limits",
+                           np.nan)  # fmt: skip
     if np.any(lim <= 0):
         raise ProblemError(f"{where}: key 'cost.torque_limits': expected limits > 0")
+    lim_lo, lim_hi = _force_limits(model, holds, lim)
     ext = _joint_vector(
         model, all_names, problem.external_torques, where, "external_torques", 0.0,
         lambda t, v: v, "joint",
@@ -457,9 +527,16 @@ def build(problem: Problem, threads: int | None = None):
     lo = np.where(model.limited, model.range[:, 0], -np.inf)[index]
     hi = np.where(model.limited, model.range[:, 1], np.inf)[index]
     dependent = [] if loop is None else [all_names[j] for j in loop.dependent]
+    follow = [] if coupled is None else [all_names[j] for j in coupled.dependent]
     for name, (a, b) in problem.bounds.items():
         if name in dependent:
             continue  # a soft range (_soft_ranges)
+        if name in follow:
+            raise ProblemError(
+                f"{where}: key 'bounds.{name}': the joint follows a coupling or a [hold], so "
+                f"its range is fixed by them; expected one of the independent joints "
+                f"{list(names)}"
+            )
         if name not in names:
             raise ProblemError(
                 f"{where}: key 'bounds.{name}': no such joint; expected one of "
@@ -525,26 +602,37 @@ def build(problem: Problem, threads: int | None = None):
                 )
             cols.append(col)
         x0 = np.stack(cols, axis=1).ravel()
-    cost = TorqueCost(w, lim, problem.limit_weight)
+    cost = TorqueCost(w, lim_hi, problem.limit_weight, lower=lim_lo)
     tau_ext = ext if np.any(ext) else None
-    if loop is None:
-        stage = TreeTorques(model, tau_ext, threads=threads)
-    else:
+    if loop is not None:
         from dynamics.closed_chain import ClosedChainTorques
 
         start = _check_closes(loop, q0, qf, where)
         ranges = _soft_ranges(problem, model, loop, where)
-        stage = ClosedChainTorques(model, loop, actuated, w, tau_ext, threads=threads,
-                                   ranges=ranges)  # fmt: skip
+        # gear-1 joint motors: the index form of the split (the bundled chains' figures)
+        stage = ClosedChainTorques(model, loop, _split_actuation(model, A), w, tau_ext,
+                                   threads=threads, ranges=ranges)  # fmt: skip
         stage.start = start
         if ranges is not None:  # outputs after u: range-penalised only (weight 0)
             nr = len(ranges[0])
             half = (np.asarray(ranges[2]) - np.asarray(ranges[1])) / 2
             cost = TorqueCost(
-                np.concatenate([w, np.zeros(nr)]), np.concatenate([lim, half]),
+                np.concatenate([w, np.zeros(nr)]), np.concatenate([lim_hi, half]),
                 np.concatenate([np.full(w.size, problem.limit_weight),
                                 np.full(nr, problem.range_weight)]),
+                lower=np.concatenate([lim_lo, -half]),
             )  # fmt: skip
+    elif coupled is None and A.shape == (model.n, model.n) and np.array_equal(A, np.eye(model.n)):
+        stage = TreeTorques(model, tau_ext, threads=threads)  # u = τ: the plain tree
+    else:
+        from dynamics.coupled import CoupledTreeTorques, LinearCouplings
+
+        if coupled is None:
+            coupled = LinearCouplings(model, [])
+        try:
+            stage = CoupledTreeTorques(model, coupled, A, w, tau_ext, threads=threads)
+        except ProblemError as e:
+            raise ProblemError(f"{where}: {e}") from None
     try:
         obj = TrajectoryObjective(
             stage, spline, quad, q0, qf, cost,
@@ -553,8 +641,9 @@ def build(problem: Problem, threads: int | None = None):
         )  # fmt: skip
     except ProblemError as e:
         raise ProblemError(f"{where}: {e}") from None
-    obj.model, obj.problem, obj.loop = model, problem, loop
+    obj.model, obj.problem, obj.loop, obj.couplings = model, problem, loop, coupled
     obj.actuated_names = tuple(act_names)
+    obj.hold = {c.name: c.a0 for c in holds}  # SI units
     # Values that each pass their own check can still overflow J together (fuzzed: t_f =
     # 1e-200 s gave NaN, a weight of 1e308 or an external torque of 1e300 gave +inf).  Such
     # a problem is refused here, naming the keys that scale J, instead of ending every run
@@ -583,7 +672,8 @@ def _closed_chain(problem: Problem, model: Model, where: str):
             f"{where}: model {problem.mjcf} has loop closures but no actuators; name the "
             "driven joints with <motor joint=...>"
         )
-    actuated = [a.joint for a in motors]
+    # joints an actuator drives on its own (joint transmissions): the candidates
+    actuated = [a.joint for a in motors if a.joint >= 0]
     for j in problem.independent:
         if j not in names:
             raise ProblemError(
@@ -605,12 +695,174 @@ def _closed_chain(problem: Problem, model: Model, where: str):
     except ProblemError as e:
         key = "independent" if indep is not None else "keyframe"
         raise ProblemError(f"{where}: key '{key}': {e}") from None
-    if len(actuated) < loop.dof:
+    if len(motors) < loop.dof:
         raise ProblemError(
-            f"{where}: model {problem.mjcf} has {loop.dof} DOF but only {len(actuated)} "
+            f"{where}: model {problem.mjcf} has {loop.dof} DOF but only {len(motors)} "
             "actuators: an underactuated chain cannot follow an arbitrary spline"
         )
     return loop
+
+
+def _load_model(problem: Problem, where: str) -> Model:
+    """The problem's model, loaded with its ``ignore`` list; the keyframe checked."""
+    try:
+        model = load_mjcf(problem.mjcf, ignore=problem.ignore)
+    except LieNewtonError as e:
+        key = "ignore" if "ignore" in str(e) and problem.ignore else "mjcf"
+        raise ProblemError(f"{where}: key '{key}': {e}") from None
+    keys = [k for k, _ in model.keyframes]
+    for key, name in (("keyframe", problem.keyframe), ("start", problem.start_keyframe),
+                      ("end", problem.end_keyframe)):  # fmt: skip
+        if name is not None and name not in keys:
+            raise ProblemError(
+                f"{where}: key '{key}': no keyframe {name!r} in {problem.mjcf}; "
+                f"keyframes are {keys}"
+            )
+    return model
+
+
+def _holds(problem: Problem, model: Model, where: str) -> list:
+    """One "hold" :class:`~models.model.Coupling` per ``[hold]`` entry (SI values)."""
+    from models.model import Coupling
+
+    out = []
+    for name, value in problem.hold.items():
+        if name not in model.joint_names:
+            raise ProblemError(
+                f"{where}: key 'hold.{name}': no such joint; expected one of "
+                f"{list(model.joint_names)}"
+            )
+        j = model.joint_index(name)
+        v = float(_to_si(model.joint_types[j], value))
+        if abs(v) > MAX_POSE:
+            raise ProblemError(
+                f"{where}: key 'hold.{name}': {v:.6g} (SI units) is beyond ±{MAX_POSE:g} "
+                "rad or m; expected a joint position"
+            )
+        a = np.zeros(model.n)
+        a[j] = 1.0
+        out.append(Coupling(name, "hold", a, v, np.zeros(model.n), 0.0, np.zeros(5),
+                            element1=name))  # fmt: skip
+    return out
+
+
+def _actuation(model: Model, holds) -> tuple[np.ndarray, list[str], dict[str, int]]:
+    """The moment matrix A (na, n) of the cost's forces, their names, and joint aliases.
+
+    With actuators: A = ``model.actuator_moments`` and the names are the actuators'
+    (``actuatorK`` if unnamed); a joint driven by exactly one joint-transmission actuator
+    is an alias of it in ``[cost]`` tables.  Without actuators every joint that is not
+    held is driven directly (A its identity rows), named as the joint.
+    """
+    if model.actuators:
+        A = model.actuator_moments
+        names = [a.name or f"actuator{i}" for i, a in enumerate(model.actuators)]
+        drivers: dict[int, list[int]] = {}
+        for i, a in enumerate(model.actuators):
+            if a.joint >= 0:
+                drivers.setdefault(a.joint, []).append(i)
+        alias = {model.joint_names[j]: v[0] for j, v in drivers.items() if len(v) == 1}
+        return A, names, alias
+    held = {int(np.flatnonzero(c.a)[0]) for c in holds}
+    free = [j for j in range(model.n) if j not in held]
+    return np.eye(model.n)[free], [model.joint_names[j] for j in free], {}
+
+
+def _split_actuation(model: Model, A: np.ndarray):
+    """The closed-chain split's actuation: joint indices when every actuator is a gear-1
+    joint motor (the split's index form, which the bundled figures were measured with),
+    else the moment matrix."""
+    joints = [a.joint for a in model.actuators]
+    if all(j >= 0 for j in joints) and np.array_equal(A, np.eye(model.n)[joints]):
+        return joints
+    return A
+
+
+def _couplings(problem: Problem, model: Model, couplings, where: str):
+    """The linear couplings of a tree, with its independent joints (named or chosen)."""
+    from dynamics.coupled import LinearCouplings
+
+    for j in problem.independent:
+        if j not in model.joint_names:
+            raise ProblemError(
+                f"{where}: key 'independent': no joint {j!r} in {problem.mjcf}; "
+                f"joints are {list(model.joint_names)}"
+            )
+    held = [c.name for c in couplings if c.type == "hold"]
+    both = sorted(set(held) & set(problem.independent))
+    if both:
+        raise ProblemError(
+            f"{where}: key 'independent': joints {both} are held by [hold]; expected joints "
+            "that move"
+        )
+    indep = [model.joint_index(j) for j in problem.independent] or None
+    try:
+        return LinearCouplings(model, couplings, independent=indep)
+    except ProblemError as e:
+        key = "independent" if indep is not None else "mjcf"
+        raise ProblemError(f"{where}: key '{key}': {e}") from None
+
+
+def _check_actuated(problem: Problem, model: Model, A, coupled, names, where: str) -> None:
+    """A tree (coupled or not) must be fully actuated: rank(A E) = d."""
+    E = np.eye(model.n) if coupled is None else coupled.E
+    M = A @ E
+    if M.shape[0] and np.linalg.matrix_rank(M) == M.shape[1]:
+        return
+    idle = [names[k] for k in range(M.shape[1]) if not np.any(M[:, k])]
+    which = f"joints {idle} have no actuator" if idle else (
+        f"the {M.shape[0]} actuators cannot drive the {M.shape[1]} joints {list(names)} "
+        "independently")  # fmt: skip
+    raise ProblemError(
+        f"{where}: {which} in {problem.mjcf}; an underactuated tree cannot follow an "
+        "arbitrary spline: hold such joints still with a [hold] table (e.g. "
+        f"[hold] {idle[0] if idle else names[-1]} = 0.0) or add actuators"
+    )
+
+
+def _pose(problem: Problem, model: Model, names, key: str, where: str) -> np.ndarray:
+    """(d,) start or end pose of the independent joints: the TOML table, or a keyframe."""
+    frame = problem.start_keyframe if key == "start" else problem.end_keyframe
+    if frame is not None:
+        q = dict(model.keyframes)[frame]
+        return np.array([q[model.joint_index(j)] for j in names], dtype=float)
+    table = problem.start if key == "start" else problem.end
+    return _joint_vector(model, names, table, where, key, None, _to_si)
+
+
+def _actuator_vector(names, alias, table: dict, where: str, key: str, default) -> np.ndarray:
+    """Per-actuator values from a ``[cost]`` table naming actuators or alias joints.
+
+    ``default`` None means 1.0 (weights); NaN marks "not given" (limits).
+    """
+    out = np.full(len(names), 1.0 if default is None else default)
+    for name, v in table.items():
+        if name in names:
+            out[names.index(name)] = v
+        elif name in alias:
+            out[alias[name]] = v
+        else:
+            choices = list(names) + [a for a in alias if a not in names]
+            raise ProblemError(
+                f"{where}: key '{key}.{name}': no such actuator; expected one of {choices}"
+            )
+    return out
+
+
+def _force_limits(model: Model, holds, given: np.ndarray):
+    """(lo, hi) soft limits of the forces: the TOML's symmetric ``torque_limits`` where
+    given, else the actuator's ``forcerange``, narrowed for an actuator without bias by
+    gain · ``ctrlrange`` (its force is gain · ctrl); ±inf where there is none."""
+    n = given.size
+    lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+    for i, a in enumerate(model.actuators):
+        lo[i], hi[i] = (float(v) for v in a.forcerange)
+        if not a.has_bias and np.all(np.isfinite(a.ctrlrange)):
+            c = sorted(float(a.gain) * np.asarray(a.ctrlrange, dtype=float))
+            lo[i], hi[i] = max(lo[i], c[0]), min(hi[i], c[1])
+    set_ = ~np.isnan(given)
+    lo[set_], hi[set_] = -given[set_], given[set_]
+    return lo, hi
 
 
 def _soft_ranges(problem: Problem, model: Model, loop, where: str):

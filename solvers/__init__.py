@@ -1,7 +1,9 @@
 """Newton-type optimisers for J(P) (Lee et al. 2005, section V), problem-agnostic.
 
 Entry point :func:`minimize` with the method registry :data:`METHODS`: ``steepest_descent``,
-``newton``, ``bfgs`` and the finite-difference foils ``fd_newton``, ``fd_bfgs``. A problem
+``newton``, ``bfgs`` and the finite-difference foils ``fd_newton`` (Hessian from
+differences of the analytic gradient), ``fd_newton_f`` and ``fd_bfgs`` (function values
+only). A problem
 implements :class:`Objective`; Hessians may be :class:`BandedHessian`. Every method honours
 box bounds (Bertsekas' projected Newton) and stops on the projected-gradient 2-norm.
 """
@@ -11,8 +13,13 @@ from solvers.bfgs import bfgs
 from solvers.check import DerivativeCheck, check_derivatives
 from solvers.errors import DerivativeCheckError, SolverError
 from solvers.fd_bfgs import fd_bfgs
-from solvers.fd_newton import fd_newton
-from solvers.finite_difference import FiniteDifferenceObjective, fd_gradient, fd_hessian
+from solvers.fd_newton import fd_newton, fd_newton_f
+from solvers.finite_difference import (
+    FiniteDifferenceObjective,
+    fd_gradient,
+    fd_hessian,
+    fd_hessian_f,
+)
 from solvers.minimize import METHODS, default_max_iter, method_options, minimize
 from solvers.newton import modified_cholesky, newton
 from solvers.objective import Hessian, Objective
@@ -40,7 +47,9 @@ __all__ = [
     "fd_bfgs",
     "fd_gradient",
     "fd_hessian",
+    "fd_hessian_f",
     "fd_newton",
+    "fd_newton_f",
     "method_options",
     "minimize",
     "modified_cholesky",

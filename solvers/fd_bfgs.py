@@ -9,10 +9,11 @@ from typing import TextIO
 import numpy as np
 
 from solvers.bfgs import run_bfgs
+from solvers.fd_newton import run_fd
 from solvers.finite_difference import FiniteDifferenceObjective
 from solvers.objective import Objective
 from solvers.result import Result
-from solvers.tracker import Callback, Tracker
+from solvers.tracker import Callback
 
 
 def fd_bfgs(
@@ -20,7 +21,7 @@ def fd_bfgs(
     x0: np.ndarray | None = None,
     *,
     tol: float = 1e-2,
-    max_iter: int = 200,
+    max_iter: int | None = None,
     criterion: str = "absolute",
     max_time: float | None = None,
     callback: Callback | None = None,
@@ -33,21 +34,19 @@ def fd_bfgs(
     Args:
         problem: The objective; only ``fun`` (and bounds) are used.
         x0, tol, max_iter, criterion, max_time, callback, output: As for
-            :func:`solvers.bfgs.bfgs`.
+            :func:`solvers.bfgs.bfgs` (max_iter None: 200·N).
         **bfgs_options: ``eps_active``, ``c1``, ``c2``, ``shrink``, ``max_backtracks``,
-            ``max_wolfe_evals`` of :func:`solvers.bfgs.bfgs`.
+            ``max_wolfe_evals``, ``initial_step`` of :func:`solvers.bfgs.bfgs`.
     """
-    fd = FiniteDifferenceObjective(problem, "dense")
-    tracker = Tracker(
-        fd,
+    return run_fd(
+        FiniteDifferenceObjective(problem, "dense", derivatives="fun"),
         x0,
+        lambda tracker: run_bfgs(tracker, **bfgs_options),
         method="fd_bfgs",
         tol=tol,
-        max_iter=max_iter,
+        max_iter=200 * int(problem.n) if max_iter is None else max_iter,
         criterion=criterion,
         max_time=max_time,
         callback=callback,
         output=output,
-        fun_calls=lambda: fd.fun_calls,
     )
-    return run_bfgs(tracker, **bfgs_options)

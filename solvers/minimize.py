@@ -1,16 +1,17 @@
 """One entry point, :func:`minimize`, and the registry :data:`METHODS` (as scipy.optimize).
 
-Method names and their defaults:
+Method names and their defaults (N is the number of free parameters):
 
-======================  ========================================  ========  =================
-name                    algorithm                                 max_iter  derivatives used
-======================  ========================================  ========  =================
-``steepest_descent``    projected gradient, Armijo backtracking   500       grad
-``newton``              projected modified Newton (N&W Alg. 3.3)  200       hess
-``bfgs``                BFGS, strong Wolfe / Armijo arc           200       grad
-``fd_newton``           ``newton`` on finite differences of fun   200       fun only
-``fd_bfgs``             ``bfgs`` on finite differences of fun     200       fun only
-======================  ========================================  ========  =================
+=================  ==========================================  ========  ==================
+name               algorithm                                   max_iter  derivatives used
+=================  ==========================================  ========  ==================
+steepest_descent   projected gradient, Armijo backtracking     500       grad
+newton             projected modified Newton (N&W Alg. 3.3)    200       hess
+bfgs               BFGS, strong Wolfe / Armijo arc             200·N     grad
+fd_newton          ``newton``, Hessian from differences of ∇f  200       grad
+fd_newton_f        ``newton`` on f only (N&W eq. 8.7 and 8.9)  200       fun only
+fd_bfgs            ``bfgs`` on central differences of f        200·N     fun only
+=================  ==========================================  ========  ==================
 
 A user-supplied method is any callable with the built-in methods' signature::
 
@@ -37,7 +38,7 @@ from solvers.check import DEFAULT_RTOL
 from solvers.check import check_derivatives as _check_derivatives
 from solvers.errors import SolverError
 from solvers.fd_bfgs import fd_bfgs
-from solvers.fd_newton import fd_newton
+from solvers.fd_newton import fd_newton, fd_newton_f
 from solvers.newton import newton, run_newton
 from solvers.objective import Objective
 from solvers.result import Result
@@ -51,6 +52,7 @@ METHODS: dict[str, Method] = {
     "newton": newton,
     "bfgs": bfgs,
     "fd_newton": fd_newton,
+    "fd_newton_f": fd_newton_f,
     "fd_bfgs": fd_bfgs,
 }
 
@@ -58,12 +60,29 @@ _BASE = ("n", "x0", "lower", "upper", "bandwidth", "fun")
 # Arguments minimize() fills in itself; the rest of a method's keywords are its options.
 _COMMON = {"tol", "max_iter", "criterion", "max_time", "callback", "output", "gauss_newton"}
 # The FD methods forward **options to the loop they share with the analytic method.
-_OPTION_SOURCES = {"fd_newton": (fd_newton, run_newton), "fd_bfgs": (fd_bfgs, run_bfgs)}
+_OPTION_SOURCES = {
+    "fd_newton": (fd_newton, run_newton),
+    "fd_newton_f": (fd_newton_f, run_newton),
+    "fd_bfgs": (fd_bfgs, run_bfgs),
+}
+# Methods that work from ``fun`` alone (and the bounds); the others need ``grad`` too.
+FUN_ONLY = ("fd_newton_f", "fd_bfgs")
+# The quasi-Newton methods default to 200·N iterations (None in their signatures).
+_PER_PARAMETER = 200
 
 
-def default_max_iter(method: str) -> int:
-    """The max_iter a registered method uses when none is given."""
-    return inspect.signature(METHODS[method]).parameters["max_iter"].default
+def default_max_iter(method: str, n: int | None = None) -> int | None:
+    """The max_iter a registered method uses when none is given.
+
+    Args:
+        method: A name from :data:`METHODS`.
+        n: The problem's number of free parameters N; the quasi-Newton methods' default is
+            200·N, so without n they report None.
+    """
+    default = inspect.signature(METHODS[method]).parameters["max_iter"].default
+    if default is None:
+        return None if n is None else _PER_PARAMETER * int(n)
+    return default
 
 
 def method_options(method: str) -> set[str]:
@@ -114,8 +133,10 @@ def minimize(
     """Minimise ``problem`` subject to its box bounds.
 
     Every method stops when the projected gradient is small: ‖x − P(x − g)‖₂ ≤ tol
-    ("absolute", the paper's ‖g‖ < 1e-2 when no bound is active) or
-    ≤ tol·max(1, |f|) ("relative", the variant of the paper's footnote 6).
+    ("absolute", the paper's ‖g‖ < 1e-2 when no bound is active; tol then has the units
+    of J per unit of x, so it depends on how J is scaled) or ≤ tol·max(1, |f|)
+    ("relative": scale-free for |f| ≥ 1; scaling J by c leaves the stopping point
+    unchanged, and tol is the gradient's size relative to J, e.g. 1e-6).
 
     Args:
         problem: An :class:`~solvers.objective.Objective`.
@@ -123,12 +144,14 @@ def minimize(
         x0: Start, shape (N,); None for ``problem.x0``. Projected into the box.
         tol: Stopping tolerance on the projected-gradient 2-norm.
         max_iter: Iteration limit; None for the method's default (500 for
-            steepest_descent, 200 for the others).
+            steepest_descent, 200·N for bfgs and fd_bfgs, 200 for the Newton methods).
         callback: ``callback(record, x)`` after every iterate, including x0; returning
             True stops the run with ``Status.CALLBACK_STOP``.
         criterion: "absolute" or "relative".
         max_time: Wall-clock budget in seconds; when exhausted the run ends with
-            ``Status.BUDGET_EXHAUSTED`` (checked once per iteration).
+            ``Status.BUDGET_EXHAUSTED`` at the last accepted iterate. Checked before every
+            evaluation of the objective (every call, inside finite-difference
+            derivatives too), so a run ends at most one evaluation after its budget.
         check_derivatives: True (rtol 1e-4) or an rtol: first compare ``grad`` and
             ``hess`` with central finite differences at the projected x0 (see
             :mod:`solvers.check`); the errors go into ``result.derivative_check``. Its
@@ -146,8 +169,14 @@ def minimize(
         DerivativeCheckError: ``check_derivatives`` found an error above rtol.
     """
     fn, name = _resolve(method)
-    # The finite-difference methods (and user methods) may work from fun alone.
-    needs = _BASE if name is None or name.startswith("fd_") else _BASE + ("grad", "hess")
+    # User methods and the function-value foils may work from fun alone; fd_newton
+    # differences the analytic gradient.
+    if name is None or name in FUN_ONLY:
+        needs = _BASE
+    elif name == "fd_newton":
+        needs = _BASE + ("grad",)
+    else:
+        needs = _BASE + ("grad", "hess")
     missing = [attr for attr in needs if not hasattr(problem, attr)]
     if missing:
         raise SolverError(f"problem does not implement Objective; missing: {', '.join(missing)}")

@@ -1,12 +1,23 @@
 """Modified Newton's method with banded Cholesky and Bertsekas' projected-Newton bounds.
 
 Making H positive definite (Nocedal & Wright, Alg. 3.3, "Cholesky with added multiple of
-the identity"): with β = ``mu_min`` (1e-3), start at μ = 0 if every diagonal entry of H is
-positive, else at μ = β − min_i H_ii; try the Cholesky factorisation of H + μI; on failure
-set μ ← max(``mu_growth``·μ, β) (doubling) and retry. Only the diagonal changes, so the
-shifted matrix keeps H's band and every attempt is a banded Cholesky, O(N b²); the Newton
-system is then solved in O(N b). A dense H is used as is when the problem declares no
-bandwidth, and is cut to its band when it does.
+the identity"), with the shift measured in H's own scale so that scaling J by any constant
+scales every μ by the same constant and leaves the iterates unchanged:
+
+* β = ``beta``·max_i |H_ii| (``beta`` = 1e-8; an absolute β would be far too small for
+  J ~ 1e4 and far too large for J ~ 1e-4);
+* try μ = 0 if every diagonal entry of H is positive;
+* otherwise, or when that fails, start at max(β − min_i H_ii, μ_last / ``mu_decay``), where
+  μ_last is the shift the previous iteration needed: consecutive Hessians are close, so
+  their shifts are too, and restarting from β cost up to 22 factorisations per iteration
+  on the rower; dividing by ``mu_decay`` (4) lets the shift shrink again as H becomes
+  positive definite;
+* on failure set μ ← max(``mu_growth``·μ, β) (doubling, as N&W Alg. 3.3) and retry.
+
+Only the diagonal changes, so the shifted matrix keeps H's band and every attempt is a
+banded Cholesky, O(N b²); the Newton system is then solved in O(N b). A dense H is used as
+is when the problem declares no bandwidth, and is cut to its band when it does. The
+factorisations tried are counted in ``Result.nfact``.
 
 Bounds (Bertsekas 1982, two-metric projection): on the ε-active set A (see
 :mod:`solvers.bounds`) the direction is the diagonally scaled gradient d_i = −g_i / H_ii
@@ -18,6 +29,7 @@ accepted by Armijo backtracking along the projection arc P(x + α d), trying the
 
 from __future__ import annotations
 
+import math
 from typing import TextIO
 
 import numpy as np
@@ -44,30 +56,42 @@ class DenseCholesky:
 
 
 def modified_cholesky(
-    H: Hessian, mu_min: float = 1e-3, mu_growth: float = 2.0, max_tries: int = 100
-) -> tuple[BandedCholesky | DenseCholesky, float] | None:
-    """Factorise H + μI with the smallest μ of the sequence of N&W Alg. 3.3.
+    H: Hessian,
+    beta: float = 1e-8,
+    mu_growth: float = 2.0,
+    mu_start: float = 0.0,
+    max_tries: int = 100,
+) -> tuple[BandedCholesky | DenseCholesky | None, float, int]:
+    """Factorise H + μI with a shift μ of the sequence in the module docstring (N&W Alg. 3.3).
 
     Args:
         H: Symmetric matrix, dense (m, m) or banded.
-        mu_min: β, the first non-zero shift (and the offset above −min H_ii).
+        beta: Relative β: the smallest non-zero shift is beta·max_i |H_ii|.
         mu_growth: Factor by which μ grows after a failed factorisation.
+        mu_start: Lower limit for the first non-zero shift (the caller's memory of the
+            previous iteration's shift, already decayed); 0 for none.
         max_tries: Give up after this many factorisations.
 
     Returns:
-        (factor, μ), or None if no tried μ made H + μI numerically positive definite.
+        (factor, μ, tries): factor is None if no tried μ made H + μI numerically positive
+        definite; tries is the number of factorisations attempted.
     """
     diag = H.diagonal() if isinstance(H, BandedHessian) else np.diag(H)
-    dmin = float(diag.min())
-    mu = 0.0 if dmin > 0 else mu_min - dmin
-    for _ in range(max_tries):
+    scale = float(np.abs(diag).max()) if diag.size else 0.0
+    if not (math.isfinite(scale) and scale > 0):
+        scale = 1.0  # a zero diagonal has no scale of its own: fall back to β = beta
+    b = beta * scale
+    dmin = float(diag.min()) if diag.size else 1.0
+    first = max(b - dmin, mu_start, b)
+    mu = 0.0 if dmin > 0 else first
+    for tries in range(1, max_tries + 1):
         try:
             if isinstance(H, BandedHessian):
-                return H.cholesky(mu), mu
-            return DenseCholesky(H + mu * np.eye(H.shape[0]) if mu else H), mu
+                return H.cholesky(mu), mu, tries
+            return DenseCholesky(H + mu * np.eye(H.shape[0]) if mu else H), mu, tries
         except np.linalg.LinAlgError:
-            mu = max(mu_growth * mu, mu_min)
-    return None
+            mu = first if mu == 0.0 else max(mu_growth * mu, b)
+    return None, mu, max_tries
 
 
 def structured(H: Hessian, n: int, bandwidth: int | None) -> Hessian:
@@ -89,14 +113,24 @@ def structured(H: Hessian, n: int, bandwidth: int | None) -> Hessian:
 
 
 def newton_direction(
-    H: Hessian, g: np.ndarray, active: np.ndarray, mu_min: float, mu_growth: float
-) -> np.ndarray | None:
-    """Projected modified-Newton direction (module docstring); None if no PD shift found.
+    H: Hessian,
+    g: np.ndarray,
+    active: np.ndarray,
+    beta: float,
+    mu_growth: float,
+    mu_start: float = 0.0,
+) -> tuple[np.ndarray | None, float, int]:
+    """Projected modified-Newton direction (module docstring).
 
     Args:
         H: Hessian, dense (N, N) or banded.
         g: Gradient, shape (N,).
         active: ε-active set, shape (N,) bool.
+        beta, mu_growth, mu_start: As for :func:`modified_cholesky`.
+
+    Returns:
+        (d, μ, tries): d of shape (N,), or None if no positive-definite shift was found; μ the
+        shift used on the free block; tries the factorisations attempted.
     """
     d = np.empty_like(g)
     free = ~active
@@ -106,12 +140,13 @@ def newton_direction(
         d[active] = -g[active] / np.where(positive, diag, 1.0)
         if free.any():
             H = H.free_block(free) if isinstance(H, BandedHessian) else H[np.ix_(free, free)]
-    if free.any():
-        factored = modified_cholesky(H, mu_min, mu_growth)
-        if factored is None:
-            return None
-        d[free] = -factored[0].solve(g[free])
-    return d
+    if not free.any():
+        return d, 0.0, 0
+    factor, mu, tries = modified_cholesky(H, beta, mu_growth, mu_start)
+    if factor is None:
+        return None, mu, tries
+    d[free] = -factor.solve(g[free])
+    return d, mu, tries
 
 
 def run_newton(
@@ -122,15 +157,21 @@ def run_newton(
     c1: float = 1e-4,
     shrink: float = 0.5,
     max_backtracks: int = 60,
-    mu_min: float = 1e-3,
+    beta: float = 1e-8,
     mu_growth: float = 2.0,
+    mu_decay: float = 4.0,
 ) -> Result:
     """The projected modified-Newton iteration on a prepared :class:`Tracker`."""
+    if not (beta > 0 and mu_growth > 1 and mu_decay >= 1):
+        raise SolverError(
+            f"need beta > 0, mu_growth > 1, mu_decay >= 1; got {beta}, {mu_growth}, {mu_decay}"
+        )
     box: Box = tracker.box
     n, bandwidth = int(tracker.problem.n), tracker.problem.bandwidth
     x = tracker.x0
     f, g, H = tracker.hess(x, gauss_newton)
     step = 0.0
+    mu_last = 0.0  # the shift the previous iteration needed (module docstring)
     while True:
         H = structured(H, n, bandwidth)
         status = tracker.record(x, f, g, step, finite=all_finite(f, g, H))
@@ -138,7 +179,8 @@ def run_newton(
             return tracker.finish(x, f, g, status)
         eps = min(eps_active, tracker.history[-1].grad_norm)
         active = box.active(x, g, eps)
-        d = newton_direction(H, g, active, mu_min, mu_growth)
+        d, mu_last, tries = newton_direction(H, g, active, beta, mu_growth, mu_last / mu_decay)
+        tracker.nfact += tries
         if d is None:
             return tracker.finish(x, f, g, Status.INDEFINITE)
         ls_trial = box.project(x + d)
@@ -181,8 +223,9 @@ def newton(
     c1: float = 1e-4,
     shrink: float = 0.5,
     max_backtracks: int = 60,
-    mu_min: float = 1e-3,
+    beta: float = 1e-8,
     mu_growth: float = 2.0,
+    mu_decay: float = 4.0,
 ) -> Result:
     """Minimise with the projected modified Newton method (module docstring).
 
@@ -202,8 +245,9 @@ def newton(
         c1: Armijo sufficient-decrease constant.
         shrink: Backtracking factor.
         max_backtracks: Step halvings before the line search fails.
-        mu_min: β of N&W Alg. 3.3.
-        mu_growth: Growth factor of the identity shift.
+        beta: Relative β of N&W Alg. 3.3: the smallest shift is beta·max_i |H_ii|.
+        mu_growth: Growth factor of the identity shift after a failed factorisation.
+        mu_decay: The first shift tried is at least the previous iteration's over this.
 
     Returns:
         The :class:`~solvers.result.Result`.
@@ -219,13 +263,16 @@ def newton(
         callback=callback,
         output=output,
     )
-    return run_newton(
-        tracker,
-        gauss_newton=gauss_newton,
-        eps_active=eps_active,
-        c1=c1,
-        shrink=shrink,
-        max_backtracks=max_backtracks,
-        mu_min=mu_min,
-        mu_growth=mu_growth,
+    return tracker.run(
+        lambda: run_newton(
+            tracker,
+            gauss_newton=gauss_newton,
+            eps_active=eps_active,
+            c1=c1,
+            shrink=shrink,
+            max_backtracks=max_backtracks,
+            beta=beta,
+            mu_growth=mu_growth,
+            mu_decay=mu_decay,
+        )
     )

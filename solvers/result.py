@@ -45,6 +45,8 @@ class IterationRecord:
             when no bound is near).
         step: 2-norm of the step ‖x_k − x_{k−1}‖₂ that reached x_k (0.0 for k = 0).
         elapsed: Wall-clock seconds since the run started.
+        nfev, ngev, nhev: Evaluations of f, ∇f and ∇²f made up to this iterate (data
+            profiles count evaluations per iterate).
     """
 
     iteration: int
@@ -52,6 +54,9 @@ class IterationRecord:
     grad_norm: float
     step: float
     elapsed: float
+    nfev: int = 0
+    ngev: int = 0
+    nhev: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +87,9 @@ class Result:
             requested, else None.
         detail: why, when the objective can say: for ``NON_FINITE`` (or f = +∞), the
             last loop-closure failure the objective met.
+        nfact: Cholesky factorisations attempted by the modified-Newton methods (N&W
+            Alg. 3.3 may try several shifts per iteration); 0 for the other methods.
+        nskip: Quasi-Newton updates skipped because sᵀy ≤ ε‖s‖‖y‖ (BFGS methods).
         message: ``status.message``, then ``detail`` (set automatically).
         success: True only for ``Status.CONVERGED`` (set automatically).
     """
@@ -105,6 +113,8 @@ class Result:
     method: str = ""
     derivative_check: DerivativeCheck | None = None
     detail: str = ""
+    nfact: int = 0
+    nskip: int = 0
     message: str = dataclasses.field(init=False)
     success: bool = dataclasses.field(init=False)
 

@@ -120,6 +120,8 @@ def steepest_descent(
         callback=callback,
         output=output,
     )
-    return run_steepest_descent(
-        tracker, eps_active=eps_active, c1=c1, shrink=shrink, max_backtracks=max_backtracks
+    return tracker.run(
+        lambda: run_steepest_descent(
+            tracker, eps_active=eps_active, c1=c1, shrink=shrink, max_backtracks=max_backtracks
+        )
     )

@@ -8,6 +8,14 @@ the run must end, and :meth:`Tracker.finish` builds the :class:`Result`. User-wr
 
 Order of the end-of-iteration tests: non-finite values, convergence, callback, max_iter,
 max_time. So a point that is both converged and over budget reports CONVERGED.
+
+The budget is also checked before every evaluation of the objective (and, through
+``FiniteDifferenceObjective.before_call``, before every call a finite-difference
+derivative makes) when the method runs under :meth:`Tracker.run`: a finite-difference
+Hessian is thousands of calls, and checking only between iterations let a 10 s budget end
+after 21.6 s. So a run ends at most one evaluation after its budget; it then reports the
+last accepted iterate with ``Status.BUDGET_EXHAUSTED``. The evaluations at x0 always
+complete: before them there is no point with a gradient to report.
 """
 
 from __future__ import annotations
@@ -39,6 +47,10 @@ def all_finite(f: float, g: np.ndarray, H: Hessian | None = None) -> bool:
     return H.is_finite() if isinstance(H, BandedHessian) else bool(np.isfinite(H).all())
 
 
+class _OutOfTime(Exception):
+    """Raised inside an evaluation when the budget is spent (caught by Tracker.run)."""
+
+
 class Tracker:
     """Evaluation counters, history and stopping tests of one run.
 
@@ -56,11 +68,15 @@ class Tracker:
         fun_calls: Where nfev is read from when the problem calls ``fun`` internally (the
             finite-difference wrapper counts every call it makes); None counts
             ``tracker.fun`` calls.
+        grad_calls: Likewise for ngev (the gradient-difference Hessian of ``fd_newton``
+            calls the problem's ``grad`` 2N times); None counts ``tracker.grad`` calls.
 
     Attributes:
         box: The validated bounds.
         x0: The projected starting point.
         nfev, ngev, nhev: Evaluation counts so far.
+        nfact: Cholesky factorisations so far (modified Newton).
+        nskip: Skipped quasi-Newton updates so far (BFGS).
     """
 
     def __init__(
@@ -76,6 +92,7 @@ class Tracker:
         callback: Callback | None = None,
         output: TextIO | None = None,
         fun_calls: Callable[[], int] | None = None,
+        grad_calls: Callable[[], int] | None = None,
     ) -> None:
         self.start = time.perf_counter()
         n = int(problem.n)
@@ -101,8 +118,12 @@ class Tracker:
         self.max_time = max_time
         self.callback = callback
         self.output = output
-        self._nfev = self.ngev = self.nhev = 0
+        self._nfev = self._ngev = self.nhev = 0
+        self.nfact = self.nskip = 0
+        self._guarded = False  # True inside run(): evaluations then check the budget
+        self._last: tuple[np.ndarray, float, np.ndarray] | None = None
         self._fun_calls = fun_calls
+        self._grad_calls = grad_calls
         self.history: list[IterationRecord] = []
         self.best_x = self.x0
         self.best_fun = math.inf
@@ -115,19 +136,50 @@ class Tracker:
         """Calls of the objective's ``fun`` so far."""
         return self._nfev if self._fun_calls is None else self._fun_calls()
 
+    @property
+    def ngev(self) -> int:
+        """Gradient evaluations so far."""
+        return self._ngev if self._grad_calls is None else self._grad_calls()
+
+    def check_time(self) -> None:
+        """Before an evaluation: end the run if the budget is spent (inside :meth:`run` and
+        after the first recorded iterate only, so that there is a point to report)."""
+        if (
+            self._guarded
+            and self.max_time is not None
+            and self._last is not None
+            and self.elapsed() >= self.max_time
+        ):
+            raise _OutOfTime
+
+    def run(self, loop: Callable[[], Result]) -> Result:
+        """Run a method's loop so that the budget is also checked inside its evaluations;
+        a spent budget ends it at the last recorded iterate with ``BUDGET_EXHAUSTED``."""
+        self._guarded = True
+        try:
+            return loop()
+        except _OutOfTime:
+            assert self._last is not None
+            return self.finish(*self._last, Status.BUDGET_EXHAUSTED)
+        finally:
+            self._guarded = False
+
     def fun(self, x: np.ndarray) -> float:
         """f(x)."""
+        self.check_time()
         self._nfev += 1
         return float(self.problem.fun(x))
 
     def grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """(f, g) at x."""
-        self.ngev += 1
+        self.check_time()
+        self._ngev += 1
         f, g = self.problem.grad(x)
         return float(f), np.asarray(g, dtype=float)
 
     def hess(self, x: np.ndarray, gauss_newton: bool = False) -> tuple[float, np.ndarray, Hessian]:
         """(f, g, H) at x; ``gauss_newton`` is passed on only when True."""
+        self.check_time()
         self.nhev += 1
         if gauss_newton:
             f, g, H = self.problem.hess(x, gauss_newton=True)
@@ -193,8 +245,10 @@ class Tracker:
         elapsed = self.elapsed()
         finite = finite and all_finite(f, g)
         gnorm = self.projected_gradient_norm(x, g) if finite else math.nan
-        rec = IterationRecord(len(self.history), float(f), gnorm, float(step), elapsed)
+        rec = IterationRecord(len(self.history), float(f), gnorm, float(step), elapsed,
+                              self.nfev, self.ngev, self.nhev)  # fmt: skip
         self.history.append(rec)
+        self._last = (x, float(f), g)
         if finite and f < self.best_fun:
             self.best_x, self.best_fun, self.time_to_best = x.copy(), float(f), elapsed
         if self.output is not None:
@@ -245,12 +299,14 @@ class Tracker:
             time_to_best=self.time_to_best,
             method=self.method,
             detail=self._detail(status, f),
+            nfact=self.nfact,
+            nskip=self.nskip,
         )
         if self.output is not None:
             print(
                 f"{self.method}: {status.name} ({status.message}) after {result.nit} iterations,"
                 f" f {result.fun:.9e}, |pg| {gnorm:.3e}, nfev {self.nfev}, ngev {self.ngev},"
-                f" nhev {self.nhev}, {wall:.3f}s",
+                f" nhev {self.nhev}, nfact {self.nfact}, nskip {self.nskip}, {wall:.3f}s",
                 file=self.output,
             )
         return result

@@ -99,7 +99,7 @@ def test_bench_quick_writes_a_checked_report(tmp_path, capsys):
     sections = {r["section"] for r in rows}
     assert sections == {
         "casadi", "pinocchio", "finite_differences", "scaling_control_points",
-        "scaling_bodies", "memory",
+        "scaling_bodies", "memory", "threads",
     }  # fmt: skip
     by = {(r["section"], r["case"], r["method"], r["quantity"]): r for r in rows}
     # CasADi reached our cost, and each ratio is the quotient of its two medians
@@ -118,6 +118,20 @@ def test_bench_quick_writes_a_checked_report(tmp_path, capsys):
             assert r["met"] in ("True", "False")
     slope = by[("scaling_control_points", "two_link", "ours newton", "loglog_slope")]
     assert slope["target"] == "<= 1.1" and math.isfinite(float(slope["ratio"]))
+    # the scipy foil keeps our bounds, and fd_newton_f is a foil row
+    scipy_row = by[("finite_differences", "two_link", "scipy L-BFGS-B (FD gradient)", "solve")]
+    assert scipy_row["status"] == "converged" and "outside the bounds" not in scipy_row["note"]
+    assert ("finite_differences", "two_link", "fd_newton_f / newton", "ratio solve") in by
+    # Curtis–Powell–Reid grouping: the grouped Hessian is the dense one, with fewer calls
+    grouped = by[("finite_differences", "two_link m=16", "fd_newton grouped",
+                  "hessian_approximation")]  # fmt: skip
+    assert "gradient calls" in grouped["note"]
+    assert ("finite_differences", "two_link m=16", "fd_newton grouped / fd_newton dense",
+            "ratio solve") in by  # fmt: skip
+    # both thread settings, idle and loaded; the busy loops are gone afterwards
+    for load in ("idle", "loaded"):
+        key = ("threads", "two_link", "ours threads=1", f"eval_grad_hess {load}")
+        assert float(by[key]["seconds"]) > 0
     mem = by[("memory", "rower", "ours newton", "peak_rss_mib")]
     assert float(mem["ratio"]) > 10  # MiB: the interpreter and numpy alone exceed it
     summary = (out / "summary.md").read_text()
@@ -129,3 +143,125 @@ def test_bench_quick_writes_a_checked_report(tmp_path, capsys):
     capsys.readouterr()
     assert main(["bench", "--quick", "--out", str(out), "--section", "memory"]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_busy_loops_run_for_the_block_and_are_stopped():
+    from harness.bench import busy_loops
+
+    with busy_loops(2) as procs:
+        assert len(procs) == 2 and all(p.poll() is None for p in procs)
+    assert all(p.poll() is not None for p in procs)
+
+
+def _stored_run(folder, machine, number, when, ratios):
+    """A pytest-benchmark JSON as --benchmark-autosave writes it, with ``ratios``:
+    {name: (ratio, better)}."""
+    import json
+
+    path = folder / machine / f"{number:04d}_abc_{when}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({
+        "machine_info": {"node": machine},
+        "commit_info": {"id": "0123456789abcdef", "dirty": False},
+        "datetime": when,
+        "benchmarks": [
+            {"name": name, "fullname": f"tests/bench/t.py::{name}", "group": "g",
+             "stats": {"median": 1.0},
+             "extra_info": {"baseline": "test_peer", "ratio": r, "better": better}}
+            for name, (r, better) in ratios.items()
+        ] + [{"name": "test_peer", "fullname": "tests/bench/t.py::test_peer", "group": "g",
+              "stats": {"median": 1.0}, "extra_info": {}}],
+    }))  # fmt: skip
+
+
+def test_bench_history_flags_a_ratio_that_worsened(tmp_path, capsys):
+    from harness import bench_history
+
+    # two machines: runs are ordered by date across them, not by file number
+    _stored_run(tmp_path, "m1", 1, "2026-01-01T00:00:00", {"test_ours_a": (0.50, "lower"),
+                                                           "test_fd_b": (10.0, "higher")})
+    _stored_run(tmp_path, "m2", 1, "2026-01-02T00:00:00", {"test_ours_a": (0.60, "lower"),
+                                                           "test_fd_b": (7.0, "higher")})
+    _stored_run(tmp_path, "m1", 2, "2026-01-03T00:00:00", {"test_ours_a": (0.70, "lower"),
+                                                           "test_fd_b": (8.0, "higher")})
+    runs = bench_history.load_runs(tmp_path)
+    assert [r.machine for r in runs] == ["m1", "m2", "m1"]
+    rows = bench_history.history(runs, 0.25, "first")
+    got = {(r.run.datetime[8:10], r.key.split("::")[1].split(" ")[0]): r for r in rows}
+    # hand-computed: against the first run, ours 0.5 → 0.6 is +20 %, → 0.7 is +40 % (worse);
+    # the foil 10 → 7 is 30 % worse for us, 10 → 8 is 20 %
+    assert got["02", "test_ours_a"].change == pytest.approx(0.2)
+    assert not got["02", "test_ours_a"].worse
+    assert got["03", "test_ours_a"].change == pytest.approx(0.4) and got["03", "test_ours_a"].worse
+    assert got["02", "test_fd_b"].change == pytest.approx(0.3) and got["02", "test_fd_b"].worse
+    assert got["03", "test_fd_b"].change == pytest.approx(0.2)
+    assert not got["03", "test_fd_b"].worse
+    assert got["01", "test_ours_a"].change is None  # the first run is the reference
+    # against the previous run: 0.6 → 0.7 is +16.7 %, 7 → 8 is an improvement
+    prev = {(r.run.datetime[8:10], r.key.split("::")[1].split(" ")[0]): r
+            for r in bench_history.history(runs, 0.25, "previous")}  # fmt: skip
+    assert prev["03", "test_ours_a"].change == pytest.approx(0.1 / 0.6)
+    assert prev["03", "test_fd_b"].change == pytest.approx(-1 / 7)
+    # the command: exit 1 when the latest run has a worse ratio, 0 under a looser threshold
+    capsys.readouterr()
+    assert main(["bench-history", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert out.count("WORSE") == 2 and "test_ours_a / test_peer" in out
+    assert main(["bench-history", str(tmp_path), "--threshold", "0.5"]) == 0
+    assert main(["bench-history", str(tmp_path), "--against", "previous"]) == 0
+
+
+def test_bench_history_names_what_it_expected(tmp_path, capsys):
+    assert main(["bench-history", str(tmp_path)]) == 2
+    assert "expected pytest-benchmark runs" in capsys.readouterr().err
+    bad = tmp_path / "m" / "0001_x.json"
+    bad.parent.mkdir()
+    bad.write_text("{}")
+    assert main(["bench-history", str(tmp_path)]) == 2
+    assert "expected a pytest-benchmark JSON with a 'benchmarks' list" in capsys.readouterr().err
+
+
+def test_stored_runs_carry_the_ratios(tmp_path):
+    """The conftest hook puts each benchmark's ratio to its baseline into the stored JSON."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_conftest", Path(__file__).parent / "bench" / "conftest.py"
+    )
+    conftest = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(conftest)
+    out = {"benchmarks": [
+        {"name": "test_peer", "group": "g", "stats": {"median": 2.0}, "extra_info": {}},
+        {"name": "test_ours", "group": "g", "stats": {"median": 0.5},
+         "extra_info": {"baseline": "test_peer"}},
+        {"name": "test_fd", "group": "g", "stats": {"median": 8.0},
+         "extra_info": {"baseline": "test_ours"}},
+        {"name": "test_orphan", "group": "g", "stats": {"median": 1.0},
+         "extra_info": {"baseline": "test_deselected"}},
+    ]}  # fmt: skip
+    conftest.pytest_benchmark_update_json(None, [], out)
+    info = {b["name"]: b["extra_info"] for b in out["benchmarks"]}
+    assert info["test_ours"] == {"baseline": "test_peer", "ratio": 0.25, "better": "lower"}
+    assert info["test_fd"] == {"baseline": "test_ours", "ratio": 16.0, "better": "higher"}
+    assert "ratio" not in info["test_orphan"] and "ratio" not in info["test_peer"]
+
+
+def test_grouping_rows_when_the_dense_hessian_exceeds_the_budget():
+    """Beyond the budget the dense FD Hessian is not timed (a row says why) and the capped
+    FD solves give lower bounds; the grouped approximation is still timed."""
+    import dataclasses
+
+    from harness import bench
+
+    s = dataclasses.replace(bench.QUICK, fd_cases=(), fd_budget=1e-9)
+    b = bench.Bench(progress=lambda m: None)
+    bench.bench_finite_differences(b, s)
+    by = {(r.method, r.quantity): r for r in b.rows}
+    assert "not timed" in by["fd_newton dense", "hessian_approximation"].note
+    assert by["fd_newton grouped", "hessian_approximation"].seconds > 0
+    assert ("fd_newton grouped / fd_newton dense", "ratio hessian_approximation") not in by
+    ratio = by["fd_newton dense / newton", "ratio solve"]
+    assert ratio.bound == "≥" and "budget" in ratio.note
+    # both capped: no ratio rather than a meaningless one
+    assert math.isnan(by["fd_newton grouped / fd_newton dense", "ratio solve"].ratio)

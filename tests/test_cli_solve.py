@@ -545,7 +545,9 @@ def test_format_comparison_aligns_columns_and_prints_non_finite():
 
 @pytest.mark.parametrize("name, max_iter", [("closed_chain", "200"), ("rower", "1000")])
 def test_compare_closed_chains_table(capsys, name, max_iter):
-    """Table I style on the closed chains: Newton and BFGS converge to the same J."""
+    """Table I style on the closed chains: Newton and BFGS converge (to the same J on the
+    rower; closed_chain has two local minima, and BFGS reaches the lower one, J = 80.12
+    against Newton's 92.43: tests/test_solvers_hygiene.py checks both are minima)."""
     code, out, _ = run(capsys, "compare", name, "--solvers", "newton,bfgs", "--max-iter",
                        max_iter)  # fmt: skip
     assert code == 0
@@ -553,5 +555,9 @@ def test_compare_closed_chains_table(capsys, name, max_iter):
     assert [r[0] for r in rows] == ["newton", "bfgs"]
     assert [r[5] for r in rows] == ["converged", "converged"]
     (_, it_n, _, J_n, g_n, _), (_, it_b, _, J_b, g_b, _) = rows
-    assert float(J_n) == pytest.approx(float(J_b), rel=1e-5)
+    if name == "rower":
+        assert float(J_n) == pytest.approx(float(J_b), rel=1e-5)
+    else:
+        assert float(J_b) == pytest.approx(80.1203516, rel=1e-6)
+        assert float(J_n) == pytest.approx(92.4273322, rel=1e-6)
     assert int(it_n) < int(it_b)

@@ -67,13 +67,15 @@ def test_fivebar_optimum_is_the_weighted_minimum_norm_split(tmp_path):
                  exact=False)  # fmt: skip
 
 
-@pytest.mark.parametrize("name, method, max_iter", [
-    ("closed_chain", "bfgs", 200), ("rower", "bfgs", 600),
+@pytest.mark.parametrize("name, method, max_iter, options", [
+    # closed_chain has two local minima: the default BFGS reaches the lower (J = 80.12),
+    # with unit first steps it reaches Newton's (92.43); tests/test_solvers_hygiene.py
+    ("closed_chain", "bfgs", 200, {"initial_step": "unit"}), ("rower", "bfgs", 600, {}),
 ])  # fmt: skip
-def test_solvers_agree_on_J(name, method, max_iter):
+def test_solvers_agree_on_J(name, method, max_iter, options):
     """Modified Newton and BFGS reach the same optimum, J to 1e-5 relative."""
     obj, res = _solved(name)
-    other = minimize(obj, method=method, tol=1e-2, max_iter=max_iter)
+    other = minimize(obj, method=method, tol=1e-2, max_iter=max_iter, **options)
     assert other.success, other.message
     assert abs(other.fun - res.fun) <= 1e-5 * abs(res.fun)
     q, qd, qdd, u = _trajectory(obj, other.x, obj.quad.t)  # this optimum is closed too
@@ -252,10 +254,10 @@ def test_rower_with_ranges_converges_inside_its_ranges_and_is_consistent():
 
 
 def test_results_do_not_depend_on_the_thread_count():
-    """J, ∇J and ∇²J of the rower bit for bit with one thread and with numba's default
-    (the Taylor kernel splits samples across threads; each sample is computed alone)."""
+    """J, ∇J and ∇²J of the rower bit for bit with one thread and with two (the default is
+    one; the Taylor kernel splits samples across threads; each sample is computed alone)."""
     one = build(load_problem("rower"), threads=1)
-    many = build(load_problem("rower"))
+    many = build(load_problem("rower"), threads=2)
     x = one.x0 + 0.01 * np.sin(np.arange(one.n))
     f1, g1, H1 = one.hess(x)
     f2, g2, H2 = many.hess(x)

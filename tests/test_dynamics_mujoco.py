@@ -308,6 +308,48 @@ UNSUPPORTED = {
         "</body></worldbody></mujoco>",
         r"free|root",
     ),
+    "frictionloss": (
+        _mjcf('<joint name="sticky" type="hinge" axis="0 1 0" frictionloss="0.5"/>'),
+        r"frictionloss",
+    ),
+    "gravcomp": (
+        _mjcf('<joint name="hinge1" type="hinge" axis="0 1 0"/>', body_attrs=' gravcomp="1"'),
+        r"gravcomp",
+    ),
+    "filter actuator": (
+        _mjcf(
+            '<joint name="hinge1" type="hinge" axis="0 1 0"/>',
+            '<actuator><general name="filt" joint="hinge1" dyntype="filter" dynprm="0.1"/>'
+            "</actuator>",
+        ),
+        r"activation|filt",
+    ),
+    "affine gain": (
+        _mjcf(
+            '<joint name="hinge1" type="hinge" axis="0 1 0"/>',
+            '<actuator><general name="aff" joint="hinge1" gaintype="affine" gainprm="1 1 0"/>'
+            "</actuator>",
+        ),
+        r"gain|aff",
+    ),
+}
+
+
+@pytest.mark.parametrize("label", list(UNSUPPORTED))
+def test_unsupported_mjcf_raises_model_error(label):
+    xml, pattern = UNSUPPORTED[label]
+    mj_load(xml)  # MuJoCo accepts it: the refusal is ours, not a broken file
+    with pytest.raises(ModelError) as info:
+        models.load_mjcf(xml)
+    assert isinstance(info.value, LieNewtonError)
+    assert re.search(pattern, str(info.value), re.IGNORECASE), (
+        f"{label}: message does not name the element ({pattern}): {info.value}"
+    )
+
+
+# Refused before real robots were supported; now read (tests/test_mjcf_features.py checks
+# their moments, couplings and forces against MuJoCo).
+SUPPORTED_NOW = {
     "tendon": (
         _mjcf(
             '<joint name="hinge1" type="hinge" axis="0 1 0"/>',
@@ -322,14 +364,6 @@ UNSUPPORTED = {
             '<equality><joint name="mimic" joint1="hinge0" joint2="hinge1"/></equality>',
         ),
         r"equality.*joint|joint.*equality|mimic",
-    ),
-    "frictionloss": (
-        _mjcf('<joint name="sticky" type="hinge" axis="0 1 0" frictionloss="0.5"/>'),
-        r"frictionloss",
-    ),
-    "gravcomp": (
-        _mjcf('<joint name="hinge1" type="hinge" axis="0 1 0"/>', body_attrs=' gravcomp="1"'),
-        r"gravcomp",
     ),
     "position actuator": (
         _mjcf(
@@ -348,16 +382,11 @@ UNSUPPORTED = {
 }
 
 
-@pytest.mark.parametrize("label", list(UNSUPPORTED))
-def test_unsupported_mjcf_raises_model_error(label):
-    xml, pattern = UNSUPPORTED[label]
-    mj_load(xml)  # MuJoCo accepts it: the refusal is ours, not a broken file
-    with pytest.raises(ModelError) as info:
-        models.load_mjcf(xml)
-    assert isinstance(info.value, LieNewtonError)
-    assert re.search(pattern, str(info.value), re.IGNORECASE), (
-        f"{label}: message does not name the element ({pattern}): {info.value}"
-    )
+@pytest.mark.parametrize("label", list(SUPPORTED_NOW))
+def test_formerly_refused_elements_now_load(label):
+    xml, _ = SUPPORTED_NOW[label]
+    model = models.load_mjcf(xml)
+    assert model.n == 2
 
 
 def test_unsupported_mjcf_from_file(tmp_path):

@@ -40,8 +40,16 @@ def test_project_metadata(pyproject):
         "ruff",
         "rerun-sdk[catalog]>=0.41,<0.42",  # RrdReader, to read recordings back in tests
         "casadi>=3.6",  # the CasADi + IPOPT peer of `lienewton bench`, checked in tests
+        # third-party robots loaded as shipped (tests/test_robots.py, models/robots/)
+        "robosuite-models",
+        "gymnasium",
+        "dm-control",
+        "example-robot-data",
     }
     assert set(project["optional-dependencies"]["bench"]) == {"casadi>=3.6", "pin"}
+    assert set(project["optional-dependencies"]["robots"]) == {
+        "robosuite-models", "gymnasium", "dm-control", "example-robot-data",
+    }  # fmt: skip
     assert pyproject["build-system"]["build-backend"] == "setuptools.build_meta"
     assert not (ROOT / "setup.py").exists()
 

@@ -44,13 +44,15 @@ def test_results_every_problem_solved_by_newton(paper):
     assert list(tl.index) == list(paper_cmd.QUICK_SOLVERS)
     assert tl.loc["newton", "status"] == "converged" and tl.loc["newton", "converged"]
     assert math.isclose(tl.loc["newton", "cost"], NEWTON_J, rel_tol=1e-6)
-    assert tl.loc["newton", "iterations"] == 9  # README: 9 iterations to ‖g‖ < 1e-2
+    # README: 10 iterations to ‖g‖ < 1e-2 (9 before the scale-relative Cholesky shift)
+    assert tl.loc["newton", "iterations"] == 10
     assert math.isclose(tl.loc["bfgs", "cost"], NEWTON_J, rel_tol=1e-6)
     assert tl.loc["newton", "grad_norm"] < 1e-2 and tl.loc["bfgs", "grad_norm"] < 1e-2
-    # steepest descent stops at its iteration limit (README: J = 75.0), never "converged"
+    # steepest descent stops at its iteration limit, never "converged": its 1000 iterations
+    # (MAX_ITER) reach J = 64.894, 3.8 % above the optimum (measured); a budget stop earlier
     sd = tl.loc["steepest_descent"]
     assert sd.status in ("max_iter", "budget_exhausted") and not sd.converged
-    assert sd.cost > NEWTON_J * 1.05
+    assert sd.cost > NEWTON_J * 1.03
     for name in ("closed_chain", "rower"):
         rows = df[df.problem == name].set_index("solver")
         assert list(rows.index) == list(paper_cmd.QUICK_SOLVERS)
@@ -60,11 +62,15 @@ def test_results_every_problem_solved_by_newton(paper):
         assert rows.loc["steepest_descent", "converged"] == (
             rows.loc["steepest_descent", "grad_norm"] < 1e-2
         )
-        if rows.loc["bfgs", "converged"]:
+        if rows.loc["bfgs", "converged"] and name == "rower":
             assert math.isclose(rows.loc["bfgs", "cost"], rows.loc["newton", "cost"],
                                 rel_tol=1e-5)  # fmt: skip
+        elif rows.loc["bfgs", "converged"]:
+            # closed_chain has two local minima: BFGS reaches the lower one, J = 80.12, and
+            # Newton the other, 92.43 (tests/test_solvers_hygiene.py checks both)
+            assert rows.loc["bfgs", "cost"] <= rows.loc["newton", "cost"] * (1 + 1e-9)
     it = pd.read_csv(out / "iterations.csv")
-    assert len(it[(it.problem == "two_link") & (it.solver == "newton")]) == 10
+    assert len(it[(it.problem == "two_link") & (it.solver == "newton")]) == 11
 
 
 def test_summary_mentions_every_problem_and_the_paper(paper):
@@ -74,7 +80,7 @@ def test_summary_mentions_every_problem_and_the_paper(paper):
         assert f"## {name}" in text
     newton_row = next(line for line in text.splitlines() if line.startswith("| newton |"))
     cells = [c.strip() for c in newton_row.strip("|").split("|")]
-    assert cells[1] == "9" and cells[5] == "converged"
+    assert cells[1] == "10" and cells[5] == "converged"
     assert math.isclose(float(cells[3]), NEWTON_J, rel_tol=1e-6)
     assert "**Not yet supported:**" not in text
     assert "not validated" not in text
@@ -82,13 +88,15 @@ def test_summary_mentions_every_problem_and_the_paper(paper):
     assert text.count("### MuJoCo validation (") == 3
     assert text.count("loop residual max") == 4  # closed_chain and rower, dt and dt/2
     # the validation of the best converged solution (newton)
-    assert "### MuJoCo validation (newton)" in text and "observed order: 2.0" in text
+    # stage-time torques: the two-link replay is third order (3.05 measured; the cubic
+    # spline's third derivative jumps at the knots), no longer the midpoint rule's 2.0
+    assert "### MuJoCo validation (newton)" in text and "observed order: 3.0" in text
     # the side-by-side with the paper: its numbers next to ours
     assert "## Comparison with the paper" in text
     row = next(line for line in text.splitlines()
                if line.startswith("| two_link | Modified Newton |"))  # fmt: skip
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[2:4] == ["13", "1.1"] and cells[5] == "9" and cells[7] == "converged"
+    assert cells[2:4] == ["13", "1.1"] and cells[5] == "10" and cells[7] == "converged"
     table_i = {
         "Steepest descent": ("200+", "58.184"),
         "Modified Newton": ("7", "6.94"),

@@ -38,3 +38,45 @@ def test_readme_closed_chain_example_solves_and_validates(tmp_path):
     v = validate.validate(obj, newton.x)
     assert v.order >= 1.8 and v.replay.max_error.max() <= 1e-4
     assert v.replay.loop_residual <= 1e-7
+
+
+def test_readme_own_robot_walkthrough(tmp_path, capsys):
+    """"Your own robot": info refuses frictionloss with both fixes; the TOML solves and
+    validates with the figures the section gives."""
+    import importlib.metadata
+
+    import pytest
+
+    from harness.cli import main
+
+    try:
+        importlib.metadata.distribution("robosuite-models")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("robosuite-models is not installed")
+    section = README.read_text().split("## Your own robot", 1)[1].split("\n## ", 1)[0]
+    spec = "package:robosuite-models/robosuite_models/assets/robots/arx5/robot.xml"
+    assert main(["info", spec]) == 2
+    out = capsys.readouterr().out
+    assert "frictionloss=0.001 is not supported" in out and 'ignore = ["frictionloss"]' in out
+    assert main(["info", spec, "--ignore", "frictionloss"]) == 0
+    capsys.readouterr()
+    toml = re.findall(r"```toml\n(.*?)```", section, re.S)[0]
+    path = tmp_path / "arx5.toml"
+    path.write_text(toml)
+    assert main(["solve", str(path)]) == 0  # newton by default
+    out = capsys.readouterr().out
+    assert "iterations:    13" in out and "J:             61.22235658" in out
+    assert "13 iterations, J = 61.22235658" in section
+    assert main(["validate", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "verdict: PASS" in out and "decided by windowed" in out
+
+
+def test_readme_paper_tables_are_the_recorded_run():
+    """The README's `lienewton paper` tables are copied from docs/record/paper/summary.md."""
+    record = (README.parent / "docs" / "record" / "paper" / "summary.md").read_text()
+    text = README.read_text()
+    section = text.split("## What `lienewton paper` prints", 1)[1].split("\n## ", 1)[0]
+    for header in ("| Problem | Algorithm | Paper: iterations", "| Problem | Bundled ctrl pts"):
+        table = record[record.index(header):].split("\n\n", 1)[0]
+        assert table in section, f"the README's table starting {header!r} is not the record's"

@@ -26,13 +26,22 @@ N = 20
 # test_optimize: don't allow them to increase.  (Newton's counts were re-pinned from
 # 21 iterations when the Armijo search moved from halving to safeguarded quadratic
 # interpolation: 4 more iterations here, but 6 fewer J evaluations on the two-link.)
+# Issue 13 re-pinned the others:
+# * bfgs (was 34, 0, 42, 0): M no longer starts as (sᵀy/yᵀy)·I (N&W eq. 6.20) but as I,
+#   and the Wolfe search starts from N&W eq. 3.60. That costs 41 iterations here, and
+#   saves 35 on the two-link (67 → 32) and 216 on the rower (349 → 133); see solvers/bfgs.py.
+# * fd_bfgs (was 35, 903, 43, 0): the same change on central-difference gradients.
+# * fd_newton (was 25, 10979, 0, 26): now the Hessian from differences of the analytic
+#   gradient, 1 + 2N gradient calls per iterate instead of 1 + 2N + 4N² calls of f.
+# * fd_newton_f (new): f only, Hessian by N&W eq. 8.9, 1 + 2N + N(N + 1)/2 calls of f.
 PINNED_ROSENBROCK = {
     # method: (nit, nfev, ngev, nhev)
     "steepest_descent": (500, 510, 501, 0),  # stops at max_iter
     "newton": (25, 33, 0, 26),
-    "bfgs": (34, 0, 42, 0),
-    "fd_newton": (25, 10979, 0, 26),
-    "fd_bfgs": (35, 903, 43, 0),
+    "bfgs": (75, 0, 91, 0),
+    "fd_newton": (25, 33, 546, 26),
+    "fd_newton_f": (26, 2086, 0, 27),
+    "fd_bfgs": (120, 3087, 147, 0),
 }
 
 
@@ -340,17 +349,40 @@ def test_indefinite_hessian_is_shifted():
 # Budget, callback, output.
 
 
+class SlowClock(Wrapped):
+    """Each call of fun, grad or hess takes 1 s of a fake clock (``now``)."""
+
+    def __init__(self, inner) -> None:
+        super().__init__(inner)
+        self.now = 0.0
+
+    def fun(self, x):
+        self.now += 1.0
+        return self.inner.fun(x)
+
+    def grad(self, x):
+        self.now += 1.0
+        return self.inner.grad(x)
+
+    def hess(self, x, gauss_newton=False):
+        self.now += 1.0
+        return self.inner.hess(x)
+
+
 @pytest.mark.parametrize("method", ALL)
 def test_max_time_exhausted(method, monkeypatch):
-    """A fake clock that advances 1 s per reading makes the budget deterministic."""
-    clock = iter(range(10_000))
-    monkeypatch.setattr(solvers.tracker.time, "perf_counter", lambda: float(next(clock)))
-    problem = Rosenbrock(10)
-    result = solvers.minimize(problem, method, tol=1e-8, max_time=3.5)
+    """A fake clock that advances 1 s per evaluation makes the budget deterministic: the
+    budget is checked before every evaluation, also inside finite-difference derivatives,
+    so the run ends at most one evaluation (1 s) after it."""
+    problem = SlowClock(Rosenbrock(10))
+    monkeypatch.setattr(solvers.tracker.time, "perf_counter", lambda: problem.now)
+    budget = 200.5 if method.startswith("fd_") else 3.5  # FD: 21 to 76 calls per iterate
+    result = solvers.minimize(problem, method, tol=1e-8, max_time=budget)
     assert result.status is Status.BUDGET_EXHAUSTED and not result.success
-    assert result.nit == 3  # readings: start 0, records at 1, 2, 3, then 4 ≥ 3.5
-    assert result.best_fun == min(r.fun for r in result.history) < problem.fun(problem.x0)
-    assert result.best_fun == problem.fun(result.best_x)
+    assert budget <= result.wall_time <= budget + 1.0
+    assert result.nit >= 1
+    assert result.best_fun == min(r.fun for r in result.history) < problem.inner.fun(problem.x0)
+    assert result.best_fun == problem.inner.fun(result.best_x)
     assert 0 < result.time_to_best <= result.wall_time
 
 
@@ -401,18 +433,27 @@ def test_unknown_method_lists_the_valid_names():
 def test_unknown_option_is_rejected():
     with pytest.raises(SolverError, match="unknown option"):
         solvers.minimize(Rosenbrock(2), "bfgs", mu_min=1.0)
-    result = solvers.minimize(Rosenbrock(2), "fd_newton", hessian="grouped", mu_min=1e-2)
+    with pytest.raises(SolverError, match="unknown option.*mu_min"):  # relative beta now
+        solvers.minimize(Rosenbrock(2), "newton", mu_min=1e-3)
+    result = solvers.minimize(Rosenbrock(2), "fd_newton", hessian="grouped", beta=1e-6)
     assert result.success
 
 
 def test_default_max_iter():
+    """Quasi-Newton methods default to 200·N iterations (as scipy's BFGS), so None without N."""
     assert {m: solvers.default_max_iter(m) for m in METHODS} == {
         "steepest_descent": 500,
         "newton": 200,
-        "bfgs": 200,
+        "bfgs": None,
         "fd_newton": 200,
-        "fd_bfgs": 200,
+        "fd_newton_f": 200,
+        "fd_bfgs": None,
     }
+    assert solvers.default_max_iter("bfgs", 30) == solvers.default_max_iter("fd_bfgs", 30) == 6000
+    assert solvers.default_max_iter("newton", 30) == 200
+    # and the default is what a run uses: the chained Rosenbrock, N = 30, needs 227 (measured)
+    result = solvers.minimize(Rosenbrock(30, chained=True), "bfgs", tol=1e-8)
+    assert result.success and 200 < result.nit <= 227
 
 
 def test_user_callable_method():

@@ -75,26 +75,40 @@ def test_bad_shapes_are_rejected():
 def test_modified_cholesky_keeps_a_positive_definite_matrix():
     H = np.array([[4.0, -1.0], [-1.0, 3.0]])
     for A in (H, BandedHessian.from_dense(H, 1)):
-        factor, mu = modified_cholesky(A)
-        assert mu == 0.0
+        factor, mu, tries = modified_cholesky(A)
+        assert mu == 0.0 and tries == 1
         np.testing.assert_allclose(factor.solve(np.ones(2)), np.linalg.solve(H, np.ones(2)))
 
 
-@given(banded_matrices())
-def test_modified_cholesky_shift_follows_alg_3_3(case):
-    """μ is the first member of μ0, max(2μ0, β), ... that makes H + μI positive definite;
-    banded and dense agree."""
+@given(banded_matrices(), st.sampled_from([0.0, 1e-3, 0.7]))
+def test_modified_cholesky_shift_follows_alg_3_3(case, start):
+    """μ is the first member of 0 (if min H_ii > 0), μ1 = max(β − min H_ii, start, β),
+    max(2μ1, β), ... that makes H + μI positive definite, with β = 1e-8·max|H_ii| (relative,
+    issue 13); banded and dense agree, and ``tries`` counts the factorisations."""
     H, b, _ = case
-    beta = 1e-3
+    beta = 1e-8 * np.abs(np.diag(H)).max()
     lam = np.linalg.eigvalsh(H).min()
-    _, mu_dense = modified_cholesky(H, beta)
-    _, mu_band = modified_cholesky(BandedHessian.from_dense(H, b), beta)
-    assert mu_dense == mu_band
+    _, mu_dense, tries = modified_cholesky(H, 1e-8, mu_start=start)
+    _, mu_band, tries_band = modified_cholesky(BandedHessian.from_dense(H, b), 1e-8, mu_start=start)
+    assert mu_dense == mu_band and tries == tries_band
     dmin = np.diag(H).min()
-    sequence = [0.0 if dmin > 0 else beta - dmin]
+    first = max(beta - dmin, start, beta)
+    sequence = [0.0, first] if dmin > 0 else [first]
     while len(sequence) < 100:
         sequence.append(max(2 * sequence[-1], beta))
     k = sequence.index(mu_dense)  # exactly a member of the sequence
+    assert tries == k + 1
     assert lam + mu_dense > 0  # the factorised matrix is positive definite
     if k > 0:  # and the previous shift was not (to rounding)
         assert lam + sequence[k - 1] <= 1e-10 * max(1.0, np.abs(H).max())
+
+
+@given(banded_matrices(), st.sampled_from([2.0**-20, 1.0, 2.0**20]))
+def test_modified_cholesky_shift_scales_with_the_matrix(case, c):
+    """Relative β: scaling H by c scales μ by c and keeps the number of factorisations
+    (powers of two, so that the scaling is exact in floating point)."""
+    H, b, _ = case
+    _, mu, tries = modified_cholesky(BandedHessian.from_dense(H, b))
+    _, mu_c, tries_c = modified_cholesky(BandedHessian.from_dense(c * H, b))
+    assert tries_c == tries
+    assert mu_c == c * mu

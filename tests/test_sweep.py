@@ -26,7 +26,7 @@ import pytest
 from distributed import LocalCluster
 
 import solvers
-from harness import cli
+from harness import cli, sweep_record
 from harness import sweep as sweeps
 from models.errors import ProblemError
 from models.problem import build, load_problem
@@ -70,6 +70,44 @@ def untimed(text: str) -> list[str]:
 
 def untimed_row(row: dict) -> str:
     return sweeps.format_row(row).rstrip("\n").rsplit(",", 2)[0]
+
+
+def untimed_iterations(results: Path) -> list[str]:
+    """The iterations CSV beside ``results``, without its timing column, sorted."""
+    lines = sweeps.companions(results)["iterations"].read_text().splitlines()
+    assert lines[0] == ",".join(sweeps.ITERATION_COLUMNS)
+    assert lines[0].split(",")[-1:] == list(sweeps.ITERATION_TIMING_COLUMNS)
+    return sorted(line.rsplit(",", 1)[0] for line in lines[1:])
+
+
+def iteration_counts(results: Path) -> dict[str, int]:
+    """run id -> its number of rows in the iterations CSV beside ``results``."""
+    frame = sweeps.read_iterations(sweeps.companions(results)["iterations"])
+    return frame.groupby("run_id").size().to_dict()
+
+
+def recording_rows(path: Path) -> dict[str, int]:
+    """entity path -> rows in the rerun recording (read back with RrdReader)."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, int] = {}
+    for chunk in RrdReader(path).stream():
+        out[chunk.entity_path] = out.get(chunk.entity_path, 0) + chunk.to_record_batch().num_rows
+    return out
+
+
+def recorded_runs(path: Path) -> dict[str, int]:
+    """run entity -> its number of J values in the recording; asserts each has its status."""
+    rows = recording_rows(path)
+    runs = {e.rsplit("/", 1)[0] for e in rows if e.startswith("/runs/")}
+    for run in runs:
+        assert rows.get(f"{run}/status") == 1, run
+    return {run: rows.get(f"{run}/J", 0) for run in runs}
+
+
+def run_entity(run_id: str) -> str:
+    problem, solver = run_id.split("|")[:2]
+    return "/" + sweep_record.entity(problem, solver, run_id)
 
 
 def ids_of(path: Path) -> list[str]:
@@ -228,15 +266,123 @@ def test_pool_of_two_workers_gives_identical_rows(capsys, serial_csv, tmp_path):
     assert "8 runs, 0 already in" in stdout and "on 2 local workers" in stdout
     assert untimed(out.read_text()) == untimed(serial_csv.read_text())
     assert ids_of(out) == sorted(GRID_IDS)
+    # Every run's iterations too, and the parent's recording of them.
+    assert untimed_iterations(out) == untimed_iterations(serial_csv)
+    assert recorded_runs(sweeps.companions(out)["recording"]) == recorded_runs(
+        sweeps.companions(serial_csv)["recording"]
+    )
 
 
 def test_dask_cluster_gives_identical_rows(serial_csv, cluster, tmp_path):
     out = tmp_path / "dask.csv"
     sweep = sweeps.load_sweep(serial_csv.parent / "grid.toml")
-    outcome = sweeps.run_sweep(sweep, out, scheduler=cluster.scheduler_address, progress=False)
+    outcome = sweeps.run_sweep(sweep, out, scheduler=cluster.scheduler_address, progress=False,
+                               report=False)  # fmt: skip
     assert (outcome.total, outcome.ran, outcome.skipped) == (8, 8, 0)
     assert untimed(out.read_text()) == untimed(serial_csv.read_text())
     assert ids_of(out) == sorted(GRID_IDS)
+    assert untimed_iterations(out) == untimed_iterations(serial_csv)
+    assert outcome.recording == sweeps.companions(out)["recording"]
+    assert recorded_runs(outcome.recording) == recorded_runs(
+        sweeps.companions(serial_csv)["recording"]
+    )
+    assert outcome.report == {} and not sweeps.companions(out)["summary"].exists()
+
+
+def test_iterations_csv_holds_every_iterate_of_every_run(serial_csv):
+    rows = sweeps.read_results(serial_csv).set_index("run_id")
+    its = sweeps.read_iterations(sweeps.companions(serial_csv)["iterations"])
+    assert list(its.columns) == list(sweeps.ITERATION_COLUMNS)
+    assert not its.duplicated(["run_id", "iteration"]).any()
+    for rid, hist in its.groupby("run_id"):
+        row = rows.loc[rid]
+        assert hist["iteration"].tolist() == list(range(int(row["iterations"]) + 1))
+        last = hist.iloc[-1]
+        assert (last["J"], last["grad_norm"]) == (row["cost"], row["grad_norm"])
+        assert hist["J"].min() == row["best_cost"]
+        for c in ("nfev", "ngev", "nhev"):  # counted at each iterate (IterationRecord); a
+            # run may evaluate after its last accepted iterate (a failed line search)
+            assert hist[c].notna().all() and hist[c].is_monotonic_increasing, (rid, c)
+            assert last[c] <= row[c]
+        assert hist["wall_time_s"].is_monotonic_increasing
+        assert last["wall_time_s"] <= row["wall_time_s"]
+    assert sorted(its["run_id"].unique()) == sorted(GRID_IDS)
+    # Against a direct run: the history exactly, and Newton's one Hessian per iterate.
+    obj = build(load_problem("two_link").replace(control_points=7), threads=1)
+    res = solvers.minimize(obj, method="newton", tol=1e-2, max_iter=MAX_ITER, max_time=60)
+    mine = its[its["run_id"] == "two_link|newton|m7|k3|q10|s0"]
+    assert mine["J"].tolist() == [h.fun for h in res.history]
+    assert mine["step"].tolist() == [h.step for h in res.history]
+    assert mine["nhev"].tolist() == list(range(1, res.nit + 2))
+
+
+def test_recording_has_one_entity_per_run_with_every_iteration(serial_csv):
+    rrd = sweeps.companions(serial_csv)["recording"]
+    assert rrd.name == "serial.sweep.rrd"
+    counts = iteration_counts(serial_csv)
+    assert recorded_runs(rrd) == {run_entity(rid): n for rid, n in counts.items()}
+    rows = recording_rows(rrd)
+    for rid, n in counts.items():
+        assert rows[run_entity(rid) + "/grad_norm"] == n
+    # J on both timelines: iteration (a sequence) and wall_time (a duration).
+    from rerun.chunk import RrdReader
+
+    entity = run_entity("two_link|newton|m9|k3|q10|s0") + "/J"
+    frames = [c.to_record_batch().to_pandas() for c in RrdReader(rrd).stream()
+              if c.entity_path == entity]  # fmt: skip
+    frame = frames[0].sort_values("iteration")
+    assert {"iteration", "wall_time"} <= set(frame.columns)
+    its = sweeps.read_iterations(sweeps.companions(serial_csv)["iterations"])
+    mine = its[its["run_id"] == "two_link|newton|m9|k3|q10|s0"]
+    assert [float(v[0]) for v in frame["Scalars:scalars"]] == mine["J"].tolist()
+
+
+def test_sweep_report_of_a_finished_sweep(capsys, serial_csv):
+    files = sweeps.companions(serial_csv)
+    assert files["summary"].exists()  # written by the sweep itself
+    first = files["summary"].read_text()
+    assert cli.main(["sweep-report", str(serial_csv), "--recording"]) == 0
+    out = capsys.readouterr().out
+    assert f"summary: {files['summary']}" in out and f"recording: {files['recording']}" in out
+    text = files["summary"].read_text()
+    assert text.split("\n", 1)[1] == first.split("\n", 1)[1]  # the title aside
+    assert "8 runs, 2 solvers, 4 complete problem instances" in text
+    assert "| newton | 4 | 4 | 100% |" in text and "| bfgs | 4 | 2 | 50% |" in text
+    for role in ("profile_time", "profile_evaluations", "data_profile", "median_J"):
+        assert files[role].stat().st_size > 10_000, role
+
+
+def test_the_recording_is_copied_into_place_at_each_checkpoint(grid_file, tmp_path, monkeypatch):
+    monkeypatch.setattr(sweeps, "CHECKPOINT_RUNS", 3)
+    seen: list[int] = []
+    checkpoint = sweep_record.SweepRecorder.checkpoint
+
+    def spy(self):
+        path = checkpoint(self)
+        seen.append(len(recorded_runs(path)))  # read back while the sweep goes on
+        return path
+
+    monkeypatch.setattr(sweep_record.SweepRecorder, "checkpoint", spy)
+    out = tmp_path / "results.csv"
+    with pytest.warns(Warning, match="no footer"):  # a checkpoint copy: legacy format
+        sweeps.run_sweep(sweeps.load_sweep(grid_file), out, progress=False)
+    assert seen == [3, 6]
+    assert len(recorded_runs(sweeps.companions(out)["recording"])) == 8
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "iterations.csv",
+        "results.csv",
+        "sweep.rrd",
+    ]  # no temporary file left, no report
+
+
+def test_no_record_and_no_report_leave_only_the_csvs(capsys, tmp_path):
+    sweep_file = tmp_path / "tiny.toml"
+    sweep_file.write_text('problems = ["two_link"]\nsolvers = ["newton"]\n'
+                          "control_points = [7]\nmax_iter = 3\n")  # fmt: skip
+    out = tmp_path / "out" / "results.csv"
+    code, stdout, _ = sweep_cli(capsys, sweep_file, "--out", out, "--no-record", "--no-report")
+    assert code == 0 and "recording:" not in stdout and "summary" not in stdout
+    assert sorted(p.name for p in out.parent.iterdir()) == ["iterations.csv", "results.csv"]
 
 
 def test_a_run_that_kills_its_pool_worker_is_an_error_row_and_the_rest_finish(serial_csv):
@@ -333,6 +479,20 @@ def test_resume_after_sigkill_midway_and_a_torn_last_line(slow_sweep, tmp_path):
     torn = missing[0][: len(missing[0]) // 2].encode()
     out.write_bytes(complete + torn)
     assert sweeps.read_results(out).shape[0] == n_before  # the reader ignores the torn line
+    # iterations.csv: the rows of a run killed before its results row, then a torn line.
+    its = sweeps.companions(out)["iterations"]
+    ref_its = sweeps.companions(reference)["iterations"].read_text().splitlines(True)
+    orphan = [line for line in ref_its if line.startswith(missing[0].split(",", 1)[0] + ",")]
+    its.write_bytes(its.read_bytes() + "".join(orphan).encode() + orphan[0][:20].encode())
+    assert set(iteration_counts(out)) > set(ids_of(out))
+    # sweep-report on the interrupted sweep: the runs so far.
+    report = subprocess.run(
+        [sys.executable, "-m", "harness", "sweep-report", str(out)],
+        cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert report.returncode == 0, report.stderr
+    summary = sweeps.companions(out)["summary"].read_text()
+    assert f"{n_before} runs, 1 solvers, {n_before} complete problem instances" in summary
 
     done = subprocess.run(
         [sys.executable, "-m", "harness", "sweep", str(sweep_file), "--out", str(out),
@@ -346,6 +506,15 @@ def test_resume_after_sigkill_midway_and_a_torn_last_line(slow_sweep, tmp_path):
     assert after.startswith(complete)  # rows on disk before the kill are kept as they were
     assert ids_of(out) == ids_of(reference)  # each run exactly once
     assert untimed(after.decode()) == untimed(reference.read_text())
+    # Every run's iterations exactly once (the orphan's dropped, then rerun), and the
+    # recording rebuilt with every run.
+    assert f"dropped {len(orphan) + 1} row(s) of {its}" in done.stdout
+    assert untimed_iterations(out) == untimed_iterations(reference)
+    counts = iteration_counts(out)
+    assert counts == iteration_counts(reference) and set(counts) == set(ids_of(reference))
+    assert recorded_runs(sweeps.companions(out)["recording"]) == {
+        run_entity(rid): n for rid, n in counts.items()
+    }
 
 
 def test_ctrl_c_keeps_finished_rows_exits_130_with_one_line(slow_sweep, tmp_path):
@@ -533,6 +702,15 @@ def test_example_sweep_file_is_valid():
     assert sweep.output_path == Path("reports/sweeps/two_link_grid/results.csv")
 
 
+def test_paper_grid_example_is_valid():
+    sweep = sweeps.load_sweep(ROOT / "models" / "sweeps" / "paper_grid.toml")
+    runs = sweep.runs()
+    assert len(runs) == len({r.run_id for r in runs}) == 3 * 5 * 3 * 5
+    assert {p.name for p in sweep.problems} == {"two_link", "closed_chain", "rower"}
+    assert sweep.solvers == ("steepest_descent", "newton", "bfgs", "fd_newton", "fd_bfgs")
+    assert (sweep.max_iter, sweep.max_time) == (300, 10.0)  # per-run budgets
+
+
 def test_ctrl_c_in_process_raises_sweep_interrupted_after_the_finished_rows(
     slow_sweep, tmp_path, interruptible
 ):
@@ -552,3 +730,5 @@ def test_ctrl_c_in_process_raises_sweep_interrupted_after_the_finished_rows(
     assert (info.value.done, info.value.total, info.value.path) == (n, 8, out)
     assert 0 <= n < 8 and text.endswith("\n")
     assert set(untimed(text)) <= set(untimed(reference.read_text()))
+    # The recording is closed and renamed into place on Ctrl-C: every finished run.
+    assert len(recorded_runs(sweeps.companions(out)["recording"])) == n

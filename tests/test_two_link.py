@@ -17,7 +17,23 @@ METHODS = list(solvers.METHODS)
 
 # Iterations to the paper's stop ‖g‖ < 1e-2 from the default x0, measured with this
 # implementation; as scipy's test_optimize does: don't allow them to increase.
-PINNED_NIT = {"newton": 9, "bfgs": 67, "steepest_descent": 1868, "fd_newton": 9, "fd_bfgs": 67}
+# Re-pinned by issue 13 (before: newton 9, bfgs 67, steepest_descent 1868, fd_newton 9,
+# fd_bfgs 67):
+# * newton 9 → 10 and fd_newton 9 → 10: the modified-Cholesky shift is now relative to
+#   the Hessian's scale and remembers the last one (49 factorisations instead of 55); the
+#   shifts differ, so the path does; same J.
+# * bfgs and fd_bfgs 67 → 32: M0 = I instead of N&W eq. 6.20 and a Wolfe search from
+#   N&W eq. 3.60 (solvers/bfgs.py; scipy's BFGS takes 31).
+# * steepest_descent: unchanged by issue 13 (measured 1840 now, pin kept).
+# * fd_newton_f (new, function values only, N&W eq. 8.9 Hessian): 9.
+PINNED_NIT = {
+    "newton": 10,
+    "bfgs": 32,
+    "steepest_descent": 1868,
+    "fd_newton": 10,
+    "fd_newton_f": 9,
+    "fd_bfgs": 32,
+}
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +51,7 @@ def test_pinned_iteration_counts(two_link, method):
 def test_solvers_agree_at_tight_tolerance_and_the_optimum_is_strict(two_link):
     results = {m: solvers.minimize(two_link, method=m, tol=1e-8, max_iter=5000) for m in METHODS}
     converged = {m: r for m, r in results.items() if r.success}
-    assert {"newton", "bfgs", "fd_newton", "fd_bfgs"} <= set(converged)
+    assert {"newton", "bfgs", "fd_newton", "fd_newton_f", "fd_bfgs"} <= set(converged)
     J = np.array([r.fun for r in converged.values()])
     assert np.ptp(J) <= 1e-6 * J.min()
     for r in results.values():

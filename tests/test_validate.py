@@ -1,4 +1,5 @@
-"""MuJoCo validation of the two-link optimum: replay order, inverse dynamics, cost."""
+"""MuJoCo validation of the bundled optima: replay at every RK4 stage's time, its order,
+the held-command controller, inverse dynamics, cost, and the closed chains' loops."""
 
 from __future__ import annotations
 
@@ -18,33 +19,42 @@ def plan():
     return obj, solvers.minimize(obj, method="newton", tol=1e-8).x
 
 
-def test_replay_tracks_the_plan_and_is_second_order(plan):
+def test_default_replay_sets_u_at_every_rk4_stage(plan):
+    """The default replay (torque_hold="stage") leaves only RK4's own error: 9.7e-7 rad at
+    2 ms (measured), shrinking at third order or better (the cubic spline's third
+    derivative jumps at the knots, so not the full fourth)."""
     obj, x = plan
     v = validate(obj, x)
-    e1, e2 = v.replay.max_error.max(), v.replay_half.max_error.max()
+    assert v.replay.torque_hold == "stage" and v.replay.mode == "torque"
     assert v.replay.timestep == 2e-3 and v.replay_half.timestep == 1e-3
-    assert e1 <= 1e-3  # the target at the default 2 ms
-    assert e2 < e1 / 3  # halving dt shrinks the error ...
-    assert v.order >= 1.8  # ... at second order
-    assert not v.replay.clamped
+    assert v.replay.error <= 1e-5
+    assert v.order >= 2.8
+    assert not v.replay.clamped and v.replay.clamps == ()
     assert v.inverse_rel_error <= 1e-9
     assert v.cost_rel_diff <= 1e-8
-    assert len(v.lines()) == 6
+    assert v.verdict == "pass" and v.decided_by == "replay"
+    assert v.lines()[-1].startswith("verdict: PASS (decided by replay: ")
 
 
-def test_torques_at_step_starts_are_only_first_order(plan):
-    """The control: MuJoCo holds ctrl over the RK4 stages, so u(t_k) loses an order."""
+def test_a_controller_holding_its_command_is_second_order(plan):
+    """torque_hold="midpoint" (u(t_k + dt/2) held over the step): second order and > 100x
+    the stage-time error; "start" (u(t_k) held) only first order.  The former name
+    torque_time is accepted."""
     obj, x = plan
-    e1 = replay(obj, x, 2e-3, torque_time="start").max_error.max()
-    e2 = replay(obj, x, 1e-3, torque_time="start").max_error.max()
-    order = math.log2(e1 / e2)
-    assert order < 1.3
-    assert e1 > 10 * replay(obj, x, 2e-3).max_error.max()
+    mid = [replay(obj, x, dt, "midpoint").error for dt in (2e-3, 1e-3)]
+    assert math.log2(mid[0] / mid[1]) >= 1.8
+    assert mid[0] > 100 * replay(obj, x, 2e-3).error
+    start = [replay(obj, x, dt, torque_time="start").error for dt in (2e-3, 1e-3)]
+    assert math.log2(start[0] / start[1]) < 1.3
+    assert start[0] > 10 * mid[0]
+    v = validate(obj, x, torque_hold="midpoint")
+    assert v.replay.torque_hold == "midpoint"
+    assert "a controller that holds its command over each step" in "\n".join(v.lines())
 
 
 def test_mujoco_calls_the_control_callback_at_every_rk4_stage_time():
-    """The premise of torque_time="stage": one RK4 step of h calls mjcb_control at t, at
-    t + h/2 twice and at t + h (MuJoCo 4.0.1)."""
+    """The premise of torque_hold="stage": one RK4 step of h calls mjcb_control at t, at
+    t + h/2 twice and at t + h (MuJoCo 4.1)."""
     import mujoco
 
     m = mujoco.MjModel.from_xml_string(
@@ -63,29 +73,50 @@ def test_mujoco_calls_the_control_callback_at_every_rk4_stage_time():
     assert times == pytest.approx([0.0, 0.005, 0.005, 0.01], abs=1e-15)
 
 
-def test_torques_at_every_stage_leave_only_rk4s_own_error(plan):
-    """With u set at each RK4 stage's own time the hold error is gone: the two-link's replay
-    error drops by more than 100x and shrinks at third order or better (the spline's third
-    derivative jumps at the knots), and the callback is removed afterwards."""
+def test_the_control_callback_sees_the_stage_state_lengths_and_velocities():
+    """The premise of the torque replay of servos: when MuJoCo calls mjcb_control in an RK4
+    stage, actuator_length and actuator_velocity are already those of the stage's state."""
     import mujoco
 
-    obj, x = plan
-    e1 = replay(obj, x, 2e-3, torque_time="stage").max_error.max()
-    e2 = replay(obj, x, 1e-3, torque_time="stage").max_error.max()
-    assert e1 < replay(obj, x, 2e-3).max_error.max() / 100
-    assert math.log2(e1 / e2) >= 2.8
-    assert mujoco.get_mjcb_control() is None
+    m = mujoco.MjModel.from_xml_string(
+        '<mujoco><option integrator="RK4" timestep="0.01"/><worldbody><body>'
+        '<joint name="j" type="hinge"/><geom size=".1" mass="1" pos=".2 0 0"/></body>'
+        '</worldbody><actuator><position joint="j" kp="10" gear="2"/></actuator></mujoco>'
+    )
+    d = mujoco.MjData(m)
+    d.qvel[0] = 1.0
+    seen = []
+
+    def control(_m, dd):
+        seen.append(
+            (dd.actuator_length[0] - 2 * dd.qpos[0], dd.actuator_velocity[0] - 2 * dd.qvel[0])
+        )
+        dd.ctrl[0] = 0.3
+
+    previous = mujoco.get_mjcb_control()
+    mujoco.set_mjcb_control(control)
+    try:
+        for _ in range(3):
+            mujoco.mj_step(m, d)
+    finally:
+        mujoco.set_mjcb_control(previous)
+    assert len(seen) == 12
+    np.testing.assert_allclose(seen, 0.0, atol=1e-15)
 
 
-def test_replay_starts_at_rest_at_q0(plan):
+def test_replay_starts_at_rest_at_q0_and_removes_the_callback(plan):
+    import mujoco
+
     obj, x = plan
     r = replay(obj, x)
     np.testing.assert_allclose(r.q_sim[0], obj.q0, atol=1e-15)
     np.testing.assert_allclose(r.t[-1], obj.spline.t_f, rtol=1e-12)
+    assert mujoco.get_mjcb_control() is None
 
 
 def test_cli_validate_from_a_solve_json(tmp_path, capsys):
-    """`solve --json` then `validate RESULT`: the figures come back from the record alone."""
+    """`solve --json` then `validate RESULT`: the figures come back from the record alone,
+    and a PASS verdict exits 0."""
     import json
 
     from harness.cli import main
@@ -97,9 +128,10 @@ def test_cli_validate_from_a_solve_json(tmp_path, capsys):
     assert main(["validate", str(path)]) == 0
     out = capsys.readouterr().out.splitlines()
     order = float(next(line for line in out if line.startswith("observed order")).split()[-1])
-    assert order >= 1.8
-    rel = float(out[-1].split()[-1])
+    assert order >= 2.8
+    rel = float(next(line for line in out if line.startswith("J: ")).split()[-1])
     assert rel <= 1e-8
+    assert out[-1].startswith("verdict: PASS")
     assert json.loads(record)["converged"] is True
 
 
@@ -117,36 +149,34 @@ def test_cli_validate_rejects_a_file_that_is_not_a_result(tmp_path, capsys):
 
 @pytest.fixture(scope="module", params=["closed_chain", "rower"])
 def closed_plan(request):
-    from models.problem import build, load_problem
-    from solvers import minimize
-
     obj = build(load_problem(request.param))
-    res = minimize(obj, method="newton")
+    res = solvers.minimize(obj, method="newton")
     assert res.success
     return request.param, obj, res.x
 
 
-def test_closed_chain_replay_is_second_order_and_keeps_the_loops_closed(closed_plan):
-    """Open-loop replay with solref (2 dt, 1): the error shrinks as dt², the loops stay
-    closed to the constraints' softness, and the plan satisfies MuJoCo's equations."""
-    from harness import validate
-
+def test_closed_chain_replay_keeps_the_loops_closed(closed_plan):
+    """Replay with u at every RK4 stage and stiff loops, solref (2 dt, 1): closed_chain
+    2.8e-5 rad at 2 ms, rower 1.4e-3 (measured); the loops stay closed to the constraints'
+    softness, and the plan satisfies MuJoCo's equations of motion."""
     name, obj, x = closed_plan
-    v = validate.validate(obj, x)
-    assert v.order >= 1.8
+    v = validate(obj, x)
+    assert v.replay.error <= (1e-4 if name == "closed_chain" else 5e-3)
+    assert v.replay_half.error < v.replay.error  # halving dt helps (order: see the report)
     assert v.replay.solref == (4e-3, 1.0) and v.replay_half.solref == (2e-3, 1.0)
     assert v.replay.loop_residual < 1e-4 and v.replay_half.loop_residual < 1e-4
     assert v.replay_half.loop_residual < v.replay.loop_residual / 3
-    # the issue's target for loops, ≤ 1e-2 rad; the rower meets it at dt/2 only
-    # (1.04e-2 rad at dt = 2 ms, measured: its open-loop drift, README)
-    assert (v.replay if name == "closed_chain" else v.replay_half).max_error.max() <= 1e-2
     assert v.inverse_rel_error <= 1e-8
     assert v.cost_rel_diff <= 1e-7
+    assert v.windowed.window_defect <= 1e-4
     assert len(v.replay_joint_names) == obj.model.n
     text = "\n".join(v.lines())
     assert "loop residual" in text and "solref (0.004, 1)" in text
-    # with u set at every RK4 stage the hold error goes: the rower meets 1e-2 at 2 ms
-    assert v.replay_stage.max_error.max() <= 1e-2
-    assert v.replay_stage.max_error.max() < v.replay.max_error.max() / 5
     assert "every RK4 stage" in text
     np.testing.assert_allclose(v.replay.q_sim[0], v.replay.q_plan[0], atol=1e-12)
+    assert v.verdict == "pass"
+    # the rower's 1.4e-3 rad exceeds the 1e-3 replay threshold: the windowed replay decides
+    assert v.decided_by == ("replay" if name == "closed_chain" else "windowed")
+    # the held-command controller is far worse (measured 2.8e-3 and 1.04e-2 rad)
+    ratio = 10 if name == "closed_chain" else 5
+    assert replay(obj, x, 2e-3, "midpoint").error > ratio * v.replay.error

@@ -10,8 +10,10 @@ Hessian costs 4N² = 3600 evaluations of J per iteration), so under ``--benchmar
 from __future__ import annotations
 
 import pytest
+import scipy.optimize
 
 import solvers
+from harness.bench import bound_violation, scipy_bounds
 from models.problem import build, load_problem
 
 MAX_ITER = 1000  # the rower's BFGS takes about 350 iterations
@@ -45,8 +47,15 @@ def test_newton(benchmark, problem):
     _run(benchmark, problem, "newton", rounds=10)
 
 
+# closed_chain has two local minima: from x0 the default BFGS reaches the lower one (J =
+# 80.12), Newton the other (92.43); started with unit steps BFGS reaches Newton's, so the
+# ratio compares equal answers (tests/test_solvers_hygiene.py checks both minima)
+SAME_MINIMUM = {"closed_chain": {"initial_step": "unit"}}
+
+
 def test_bfgs(benchmark, problem):
-    _run(benchmark, problem, "bfgs", rounds=3, baseline="test_newton")
+    _run(benchmark, problem, "bfgs", rounds=3, baseline="test_newton",
+         **SAME_MINIMUM.get(problem[0], {}))  # fmt: skip
 
 
 def test_fd_newton_dense(benchmark, problem):
@@ -60,4 +69,27 @@ def test_fd_newton_grouped(benchmark, problem):
 
 
 def test_fd_bfgs(benchmark, problem):
-    _run(benchmark, problem, "fd_bfgs", rounds=1, baseline="test_bfgs", slow=True)
+    _run(benchmark, problem, "fd_bfgs", rounds=1, baseline="test_bfgs", slow=True,
+         **SAME_MINIMUM.get(problem[0], {}))  # fmt: skip
+
+
+def test_fd_newton_f(benchmark, problem):
+    _run(benchmark, problem, "fd_newton_f", rounds=1, baseline="test_newton", slow=True)
+
+
+def test_scipy_lbfgsb_fd_gradient(benchmark, problem):
+    """scipy's L-BFGS-B with its finite-difference gradient and the same control-point bounds
+    (plain BFGS left them by 0.55 rad on the closed chain and reached another J)."""
+    name, obj, J_ref = problem
+    if benchmark.disabled:
+        pytest.skip("finite-difference foil: minutes per solve; run with --benchmark-only")
+    benchmark.group = f"{name} solve, |g| < 1e-2"
+    benchmark.extra_info["baseline"] = f"test_newton[{name}]"
+    res = benchmark.pedantic(
+        scipy.optimize.minimize, (obj.fun, obj.x0),
+        dict(method="L-BFGS-B", bounds=scipy_bounds(obj), options=dict(gtol=1e-2, maxiter=15000)),
+        rounds=1, warmup_rounds=0,
+    )  # fmt: skip
+    assert bound_violation(obj, res.x) == 0.0
+    benchmark.extra_info.update(nit=int(res.nit), nfev=int(res.nfev), fun=float(res.fun),
+                                rel_to_newton=abs(res.fun - J_ref) / J_ref)  # fmt: skip

@@ -1,17 +1,18 @@
 """Solver benchmarks on the two-link case study: full solves from the default x0.
 
-Every run stops at the paper's ‖g‖ < 1e-2 (scipy's BFGS at its own gtol = 1e-2 on the
-∞-norm) and each benchmark checks that it reached the same J as analytic Newton, so the
-ratios compare equal answers.  Ratios are printed after the table (tests/bench/conftest.py).
+Every run stops at the paper's ‖g‖ < 1e-2 (scipy's L-BFGS-B at its own gtol = 1e-2 on the
+∞-norm of the projected gradient) and each benchmark checks that it reached the same J as
+analytic Newton, so the ratios compare equal answers.  Ratios are printed after the table
+and stored with the run (tests/bench/conftest.py).
 """
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import scipy.optimize
 
 import solvers
+from harness.bench import bound_violation, scipy_bounds
 from models.problem import build, load_problem
 
 GROUP = "two-link solve, |g| < 1e-2"
@@ -62,18 +63,24 @@ def test_fd_bfgs(benchmark, two_link):
 
 
 @pytest.mark.benchmark(group=GROUP)
-def test_scipy_bfgs_fd_gradient(benchmark, two_link):
-    """scipy.optimize.minimize(method="BFGS") with its default finite-difference gradient."""
+def test_fd_newton_f(benchmark, two_link):
+    _run(benchmark, two_link, "fd_newton_f", rounds=5, baseline="test_newton")
+
+
+@pytest.mark.benchmark(group=GROUP)
+def test_scipy_lbfgsb_fd_gradient(benchmark, two_link):
+    """scipy's L-BFGS-B with its default finite-difference gradient and our bounds (plain
+    BFGS would ignore them and could answer another problem)."""
     obj, J_ref = two_link
     benchmark.extra_info["baseline"] = "test_newton"
     res = benchmark.pedantic(
         scipy.optimize.minimize,
         (obj.fun, obj.x0),
-        dict(method="BFGS", options=dict(gtol=1e-2)),
-        rounds=10,
+        dict(method="L-BFGS-B", bounds=scipy_bounds(obj), options=dict(gtol=1e-2)),
+        rounds=5,
         warmup_rounds=1,
     )
     assert res.success
     assert res.fun == pytest.approx(J_ref, rel=1e-6)
-    assert np.linalg.norm(obj.grad(res.x)[1]) < 1e-2
+    assert bound_violation(obj, res.x) == 0.0
     benchmark.extra_info.update(nit=int(res.nit), nfev=int(res.nfev))

@@ -72,7 +72,10 @@ def test_indefinite_everywhere_without_bounds_never_converges(method, c):
     f0 = problem.fun(problem.x0)
     with np.errstate(over="ignore", invalid="ignore"):
         result = solvers.minimize(problem, method, tol=1e-8)
-    assert result.status in (Status.NON_FINITE, Status.MAX_ITER), result.status
+    ends = (Status.NON_FINITE, Status.MAX_ITER)
+    if method in FD:  # at |x| ~ 1e23 a difference gradient is rounding noise: no descent
+        ends += (Status.LINE_SEARCH_FAILED,)
+    assert result.status in ends, result.status
     assert not result.success and result.message.startswith(result.status.message)
     assert result.best_fun < f0 - 100.0  # it did descend, far
 
@@ -149,7 +152,7 @@ def test_no_feasible_trial_point_fails_the_line_search(method):
         result = solvers.minimize(problem, method)
     expected = Status.NON_FINITE if method in FD else Status.LINE_SEARCH_FAILED
     assert result.status is expected and not result.success
-    assert result.nit == 0 and result.nfev > 1  # it did try
+    assert result.nit == 0 and result.nfev + result.ngev > 1  # it did try
     np.testing.assert_array_equal(result.x, problem.x0)
     assert result.fun == problem.inner.fun(problem.x0)
 

@@ -1,8 +1,9 @@
 """Determinism and thread pinning of sweeps (issue 7, part 4).
 
-``tests/test_sweep.py`` shows that a pool and a Dask cluster give the serial rows (as sorted
-sets).  Here: the same sweep run twice gives a byte-identical CSV once the timing columns
-are dropped, row order included (serial), for a tree and a closed chain; and the workers
+``tests/test_sweep.py`` shows that a pool and a Dask cluster give the serial rows and
+iterations (as sorted sets).  Here: the same sweep run twice gives byte-identical results
+and iterations CSVs once the timing columns are dropped, row order included (serial), for
+a tree and a closed chain; and the workers
 really run BLAS (OpenBLAS, as loaded) and numba on one thread (:data:`THREAD_ENV`), as
 reported from inside a pool worker and a Dask worker.
 """
@@ -31,11 +32,11 @@ max_iter = 8
 """
 
 
-def untimed_bytes(path: Path) -> bytes:
+def untimed_bytes(path: Path, timing: tuple[str, ...] = sweeps.TIMING_COLUMNS) -> bytes:
     """The CSV with the timing columns (the last ones) cut from every line, in file order."""
-    n = len(sweeps.TIMING_COLUMNS)
+    n = len(timing)
     lines = path.read_bytes().split(b"\n")
-    assert lines[0].split(b",")[-n:] == [c.encode() for c in sweeps.TIMING_COLUMNS]
+    assert lines[0].split(b",")[-n:] == [c.encode() for c in timing]
     return b"\n".join(line.rsplit(b",", n)[0] for line in lines)
 
 
@@ -50,6 +51,11 @@ def test_the_same_sweep_twice_gives_byte_identical_csvs(tmp_path):
     assert sweeps.ERROR_STATUS not in outcome.statuses
     assert untimed_bytes(first) == untimed_bytes(second)
     assert first.read_bytes() != second.read_bytes()  # the timings alone differ
+    # Every run's iterations too, in file order, once the timing column is cut off.
+    its = [sweeps.companions(p)["iterations"] for p in (first, second)]
+    a, b = (untimed_bytes(p, sweeps.ITERATION_TIMING_COLUMNS) for p in its)
+    assert a == b and a.count(b"\n") > 16
+    assert its[0].read_bytes() != its[1].read_bytes()
 
 
 # --------------------------------------------------------------------------- threads

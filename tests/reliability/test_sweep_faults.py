@@ -124,6 +124,12 @@ def test_killing_a_pool_worker_then_the_sweep_then_resume_gives_every_row_once(s
     assert done.returncode == 0, done.stderr
     assert f"({6 - n_before} run now, {n_before} already done): 6 max_iter" in done.stdout
     assert untimed(out) == reference  # every run once, none failed, each exact
+    # And every run's iterations once, equal to the reference run's (timing aside).
+    its, ref_its = (sweeps.companions(p)["iterations"] for p in (out, sweep_file.parent
+                                                                   / "reference.csv"))  # fmt: skip
+    got, want = (sorted(line.rsplit(",", 1)[0] for line in p.read_text().splitlines()[1:])
+                 for p in (its, ref_its))  # fmt: skip
+    assert got == want
 
 
 @pytest.fixture(scope="module")

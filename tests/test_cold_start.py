@@ -1,0 +1,172 @@
+"""Cold start: compilation is never charged to a budget, threads default to one, imports stay lazy.
+
+The first test empties numba's cache (a fresh ``NUMBA_CACHE_DIR``) and runs ``lienewton paper
+--quick`` twice in subprocesses, cold then warm: every run must reach the same status.  Before
+the warm-up existed, the cold run's modified Newton on the closed chain ended
+``budget_exhausted`` after 0 iterations, its budget spent compiling.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dynamics import compiled
+from models.errors import InputError
+
+ROOT = Path(__file__).resolve().parents[1]
+# Steepest descent is stopped by its iteration limit or by the budget, whichever comes first on
+# the machine of the day: both mean "stopped by a limit", and neither claims convergence.
+STOPPED = {"max_iter", "budget_exhausted"}
+
+
+def _env(cache: Path, **extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k != compiled.THREADS_ENV}
+    env.update(NUMBA_CACHE_DIR=str(cache), **extra)
+    return env
+
+
+def _paper(out: Path, cache: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "harness", "paper", "--quick", "--out", str(out)],
+        cwd=ROOT, env=_env(cache), capture_output=True, text=True, timeout=1800,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def cold_and_warm(tmp_path_factory):
+    """(cold results, warm results, cold stderr, warm stderr, cache folder)."""
+    tmp = tmp_path_factory.mktemp("cold")
+    cache = tmp / "numba-cache"
+    cache.mkdir()
+    cold = _paper(tmp / "cold", cache)
+    assert cold.returncode == 0, cold.stdout + cold.stderr
+    warm = _paper(tmp / "warm", cache)
+    assert warm.returncode == 0, warm.stdout + warm.stderr
+    read = lambda d: pd.read_csv(tmp / d / "results.csv").set_index(["problem", "solver"])  # noqa: E731
+    return read("cold"), read("warm"), cold.stderr, warm.stderr, cache
+
+
+def test_cold_cache_paper_reaches_the_warm_statuses(cold_and_warm):
+    cold, warm, cold_err, warm_err, _ = cold_and_warm
+    assert compiled.MESSAGE in cold_err  # said once, the first time
+    assert cold_err.count(compiled.MESSAGE) == 1
+    assert compiled.MESSAGE not in warm_err
+    assert list(cold.index) == list(warm.index)
+    for (problem, solver), row in cold.iterrows():
+        w = warm.loc[(problem, solver)]
+        assert row.iterations > 0, (problem, solver)  # no budget spent compiling
+        if solver == "steepest_descent" and {row.status, w.status} <= STOPPED:
+            continue
+        assert row.status == w.status, (problem, solver, row.status, w.status)
+    for problem in ("two_link", "closed_chain", "rower"):
+        assert cold.loc[(problem, "newton"), "status"] == "converged"
+
+
+def test_one_specialisation_per_kernel_and_no_parallel_variant(cold_and_warm):
+    """After the warm-up, solving every paper problem compiles nothing more, on one thread."""
+    cache = cold_and_warm[4]
+    script = """
+import dynamics.assembly as a, dynamics.fast as f, dynamics.loop_kernel as lk
+from dynamics import compiled
+from models import problem as problems
+import solvers
+compiled.warm_up()
+for name in ("two_link", "closed_chain", "rower"):
+    obj = problems.build(problems.load_problem(name))
+    obj.fun(obj.x0); obj.grad(obj.x0); obj.hess(obj.x0)
+    solvers.minimize(obj, method="newton", max_iter=2)
+for d in (f._batch_serial, lk._newton_samples, lk._zero_order, lk._taylor, a.assemble):
+    print(d.__name__, len(d.signatures))
+for d in (f._batch_parallel, lk._taylor_chunks):
+    print(d.__name__, len(d.signatures))
+"""
+    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=_env(cache),
+                         capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    counts = dict(line.split() for line in run.stdout.split("\n") if line.strip())
+    assert compiled.MESSAGE not in run.stderr  # the cold paper run cached everything
+    for name in ("_batch_serial", "_newton_samples", "_zero_order", "_taylor", "assemble"):
+        assert counts[name] == "1", counts
+    assert counts["_batch_parallel"] == "0" and counts["_taylor_chunks"] == "0", counts
+
+
+def test_cache_folder_defaults_per_user_and_respects_the_user(tmp_path):
+    script = "import os, dynamics, numba; print(os.environ['NUMBA_CACHE_DIR']); " \
+             "print(numba.config.CACHE_DIR)"  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "xdg")
+    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=300, check=True)  # fmt: skip
+    env_dir, numba_dir = run.stdout.split()
+    assert env_dir == numba_dir
+    if sys.platform.startswith("linux"):
+        assert Path(env_dir).parent == tmp_path / "xdg" / "lienewton"
+        assert Path(env_dir).name.startswith("numba-")
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
+    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=300, check=True)  # fmt: skip
+    assert run.stdout.split() == [str(tmp_path / "mine")] * 2
+
+
+def test_help_imports_no_numba():
+    script = "import sys; from harness import cli; code = cli.main(['--help']); " \
+             "print(code, 'numba' in sys.modules, 'dynamics.fast' in sys.modules)"  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, check=True)  # fmt: skip
+    assert run.stdout.split()[-3:] == ["0", "False", "False"]
+
+
+def test_threads_default_to_one_and_follow_the_environment(monkeypatch):
+    from dynamics import fast
+
+    monkeypatch.delenv(compiled.THREADS_ENV, raising=False)
+    assert compiled.default_threads() == 1
+    assert fast._chunks(4096, None) == 1  # many samples, still the serial kernel
+    assert compiled.resolve_threads(3) == 3
+    monkeypatch.setenv(compiled.THREADS_ENV, "2")
+    assert compiled.default_threads() == 2
+    assert fast._chunks(4096, None) == min(2, fast.nb.config.NUMBA_NUM_THREADS)
+    assert fast._chunks(4096, 1) == 1  # an explicit threads= wins over the environment
+    monkeypatch.setenv(compiled.THREADS_ENV, "auto")
+    assert compiled.default_threads() == fast.nb.get_num_threads()
+    for bad in ("0", "-1", "many"):
+        monkeypatch.setenv(compiled.THREADS_ENV, bad)
+        with pytest.raises(InputError, match=compiled.THREADS_ENV):
+            compiled.default_threads()
+    with pytest.raises(InputError):
+        compiled.resolve_threads(0)
+
+
+def test_small_lu_solve_matches_numpy():
+    from dynamics.loop_kernel import _lu_solve
+
+    rng = np.random.default_rng(7)
+    for r in (1, 2, 3, 5):
+        for _ in range(50):
+            A = rng.standard_normal((r, r)) + 3 * np.eye(r)  # well conditioned
+            b = rng.standard_normal(r)
+            x = np.empty(r)
+            det = _lu_solve(A, b, np.empty((r, r)), x)
+            np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-12, atol=1e-14)
+            assert det == pytest.approx(abs(np.linalg.det(A)), rel=1e-12)
+    assert _lu_solve(np.zeros((2, 2)), np.ones(2), np.empty((2, 2)), np.empty(2)) == 0.0
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    """J, ∇J and ∇²J of the rower bit for bit on one thread and on two (the multithreaded
+    Taylor kernel splits the samples; each sample is still computed alone)."""
+    from models.problem import build, load_problem
+
+    one = build(load_problem("rower"), threads=1)
+    two = build(load_problem("rower"), threads=2)
+    x = one.x0 + 0.01 * np.sin(np.arange(one.n))
+    f1, g1, H1 = one.hess(x)
+    f2, g2, H2 = two.hess(x)
+    assert f1 == f2 and np.array_equal(g1, g2) and np.array_equal(H1.ab, H2.ab)

@@ -1,0 +1,167 @@
+"""Solver hygiene (issue 13): a scale-relative Newton shift, factorisation counts, default
+iteration limits that let the bundled problems converge, budgets honoured inside long
+evaluations, and the measured BFGS improvement on the case studies."""
+
+from __future__ import annotations
+
+import importlib
+import time
+
+import numpy as np
+import pytest
+
+import solvers
+from models.problem import build, load_problem
+from solvers import Status
+from solvers.problems import Rosenbrock
+
+
+class Scaled:
+    """c·(f + 1): J times a constant (the + 1 keeps |J| ≥ 1, where the rounding-noise
+    tests of the line search are relative too)."""
+
+    def __init__(self, inner, c: float) -> None:
+        self.inner, self.c = inner, c
+        self.n, self.x0, self.bandwidth = inner.n, inner.x0, inner.bandwidth
+        self.lower, self.upper = inner.lower, inner.upper
+
+    def fun(self, x):
+        return self.c * (self.inner.fun(x) + 1.0)
+
+    def grad(self, x):
+        f, g = self.inner.grad(x)
+        return self.c * (f + 1.0), self.c * g
+
+    def hess(self, x, gauss_newton=False):
+        f, g, H = self.inner.hess(x)
+        H = H.to_dense() if hasattr(H, "to_dense") else H
+        return self.c * (f + 1.0), self.c * g, self.c * H
+
+
+@pytest.mark.parametrize("c", [2.0**-20, 2.0**20, 1e-6, 1e6])
+def test_newton_iterates_do_not_depend_on_the_scale_of_j(c):
+    """β = 1e-8·max|H_ii| (relative): the shifts scale with J, so the iterates do not
+    change; with the former absolute β = 1e-3 they did. Scaling by a power of two is exact
+    in floating point, and the iterates are identical. By 1e±6 the counts are the same and
+    J along the way agrees to 2.1e-4 and 1.6e-5 (measured): the first shifted matrix
+    H + μI has condition ~1e8 (μ is just above −λ_min = −min H_ii = 398), which amplifies
+    the rounding of the scaling into the first, very long step."""
+    start = np.tile([0.0, 1.0], 5)  # H_00 = −398: indefinite, as in test_solvers.py
+    base = solvers.minimize(Scaled(Rosenbrock(10, x0=start), 1.0), "newton", tol=1e-8)
+    scaled = solvers.minimize(Scaled(Rosenbrock(10, x0=start), c), "newton", tol=1e-8 * c)
+    assert base.success and scaled.success
+    assert base.nfact > base.nhev  # some iterations did need a shift
+    assert scaled.nit == base.nit and scaled.nfact == base.nfact
+    exact = np.log2(c).is_integer()
+    for a, b in zip(base.history, scaled.history, strict=True):
+        assert b.fun == (c * a.fun if exact else pytest.approx(c * a.fun, rel=1e-3))
+    np.testing.assert_allclose(scaled.x, base.x, rtol=0, atol=1e-9)
+
+
+def test_factorisations_are_counted(monkeypatch):
+    banded = importlib.import_module("solvers.banded")
+    calls = []
+    original = banded.BandedHessian.cholesky
+
+    def counting(self, shift=0.0):
+        calls.append(shift)
+        return original(self, shift)
+
+    monkeypatch.setattr(banded.BandedHessian, "cholesky", counting)
+    result = solvers.minimize(Rosenbrock(10), "newton", tol=1e-8)
+    assert result.nfact == len(calls) >= result.nit
+    for method in ("steepest_descent", "bfgs", "fd_bfgs"):
+        assert solvers.minimize(Rosenbrock(10), method, tol=1e-8).nfact == 0
+
+
+class Sleepy:
+    """Rosenbrock whose every call takes ``delay`` seconds of real time (or longer on a
+    loaded machine: ``longest`` is the longest call seen)."""
+
+    def __init__(self, n: int, delay: float) -> None:
+        self.inner, self.delay, self.longest = Rosenbrock(n), delay, 0.0
+        self.n, self.x0, self.bandwidth = self.inner.n, self.inner.x0, self.inner.bandwidth
+        self.lower = self.upper = None
+
+    def _call(self, fn, *args):
+        start = time.perf_counter()
+        time.sleep(self.delay)
+        out = fn(*args)
+        self.longest = max(self.longest, time.perf_counter() - start)
+        return out
+
+    def fun(self, x):
+        return self._call(self.inner.fun, x)
+
+    def grad(self, x):
+        return self._call(self.inner.grad, x)
+
+    def hess(self, x, gauss_newton=False):
+        return self._call(self.inner.hess, x)
+
+
+@pytest.mark.parametrize("method", ["fd_newton_f", "fd_newton", "fd_bfgs"])
+def test_budget_is_honoured_inside_a_finite_difference_derivative(method):
+    """One fd_newton_f iterate is 76 calls here (0.23 s at 3 ms); the evaluations at x0
+    always complete (there is no point to report before them), so the budget of 0.3 s
+    ends inside the second iterate's derivatives. Checked only between iterations, the run
+    would end after ≥ 0.46 s."""
+    budget, delay = 0.3, 3e-3
+    problem = Sleepy(10, delay)
+    result = solvers.minimize(problem, method, tol=1e-8, max_time=budget)
+    assert result.status is Status.BUDGET_EXHAUSTED
+    # within 10 % of the budget or one evaluation, whichever is longer, plus bookkeeping
+    assert result.wall_time <= budget + max(0.1 * budget, problem.longest) + 0.02
+
+
+# The bundled problems with every analytic solver and the default max_iter. Measured on
+# this implementation (issue 13), the counts before in brackets. Newton's optimum J is the
+# one before the change (to 1e-9); its iterations may differ by a few because the shifts
+# differ. BFGS: M0 = I instead of N&W eq. 6.20, Wolfe search from N&W eq. 3.60 and on the
+# face of the box the active variables sit on (solvers/bfgs.py).
+BUNDLED = {
+    # problem: (Newton J, Newton nit, Newton nfact, BFGS nit)
+    "two_link": (62.52228788981478, 10, 49, 32),  # (9, 55, 67)
+    "closed_chain": (92.42733224860616, 9, 43, 39),  # (9, 66, 49)
+    "rower": (7626.791751720554, 30, 91, 133),  # (29, 339, 349)
+    "rower_ranges": (12529.083661240235, 30, 82, 103),  # (27, 130, 347)
+}
+
+
+@pytest.fixture(scope="module", params=list(BUNDLED))
+def bundled(request):
+    obj = build(load_problem(request.param))
+    return request.param, obj, {m: solvers.minimize(obj, m) for m in ("newton", "bfgs")}
+
+
+def test_default_max_iter_lets_every_bundled_problem_converge(bundled):
+    name, obj, runs = bundled
+    J, nit, nfact, bfgs_nit = BUNDLED[name]
+    newton, bfgs = runs["newton"], runs["bfgs"]
+    assert newton.success, newton.message
+    assert bfgs.success, bfgs.message
+    assert newton.fun == pytest.approx(J, rel=1e-9)
+    assert newton.nit <= nit and newton.nfact <= nfact
+    assert bfgs.nit <= bfgs_nit
+    assert bfgs.nskip <= 1  # measured: 0, except 1 on closed_chain (an Armijo-arc step)
+    assert bfgs.nfact == 0 and newton.nskip == 0
+
+
+def test_the_closed_chain_has_two_minima_and_bfgs_start_steps_choose_between_them():
+    """Measured (issue 13): BFGS with the N&W eq. 3.60 first trial reaches a lower minimum
+    than Newton's; with unit first trials it reaches Newton's. Both are strict minima:
+    Newton started at the lower one stays there."""
+    obj = build(load_problem("closed_chain"))
+    newton = solvers.minimize(obj, "newton", tol=1e-8)
+    interpolate = solvers.minimize(obj, "bfgs")
+    unit = solvers.minimize(obj, "bfgs", initial_step="unit")
+    assert interpolate.success and unit.success
+    assert unit.nit <= 21 and interpolate.nit <= 39  # measured; before issue 13: 49
+    assert unit.fun == pytest.approx(newton.fun, rel=1e-6)
+    assert interpolate.fun == pytest.approx(80.1203516, rel=1e-7)
+    assert interpolate.fun < 0.9 * newton.fun
+    polish = solvers.minimize(obj, "newton", x0=interpolate.x, tol=1e-8)
+    assert polish.success and polish.nit <= 1
+    assert polish.fun == pytest.approx(80.1203516, rel=1e-7)
+    with pytest.raises(solvers.SolverError, match="initial_step"):
+        solvers.minimize(obj, "bfgs", initial_step="big")
