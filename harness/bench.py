@@ -524,7 +524,9 @@ def _add_solve_rows(bench: Bench, case: str, runs: dict, x=math.nan, note: str =
 
 
 def _fd_case(bench: Bench, s: Settings, name: str) -> None:
-    targets = {"two_link": ">= 10", "rower": ">= 30"}
+    # issue 13's targets against the fair foils: newton ≥ 5× faster than fd_newton (Hessian by
+    # differences of the analytic gradient) and ≥ 20× faster than fd_newton_f on the rower
+    targets = {("rower", "fd_newton dense"): ">= 5", ("rower", "fd_newton_f"): ">= 20"}
     obj = _build(name)
     runs = _timed_solves(bench, s, obj, name, FD_RUNS)
     bench.progress(f"finite differences: {name} {SCIPY_FOIL}")
@@ -533,9 +535,9 @@ def _fd_case(bench: Bench, s: Settings, name: str) -> None:
     _add_solve_rows(bench, name, runs)
     best = min(("newton", "bfgs"), key=lambda m: runs[m][0])
     _ratio_rows(bench, s, name, runs, (
-        ("fd_newton dense", "newton", targets.get(name)),
+        ("fd_newton dense", "newton", targets.get((name, "fd_newton dense"))),
         ("fd_newton grouped", "newton", None),
-        ("fd_newton_f", "newton", None),
+        ("fd_newton_f", "newton", targets.get((name, "fd_newton_f"))),
         ("fd_bfgs", "bfgs", None),
         (SCIPY_FOIL, best, None),
     ))  # fmt: skip
@@ -607,7 +609,8 @@ def _cpr_case(bench: Bench, s: Settings, name: str, m: int) -> None:
     _add_solve_rows(bench, case, runs, x=obj.n, note=f"{m} control points per joint")
     _ratio_rows(bench, s, case, runs, (
         ("fd_newton grouped", "fd_newton dense", None),
-        ("fd_newton dense", "newton", None),
+        # issue 13: newton ≥ 10× faster than fd_newton at 64 control points per joint
+        ("fd_newton dense", "newton", ">= 10" if m == 64 else None),
         ("fd_newton grouped", "newton", None),
     ), x=obj.n)  # fmt: skip
 

@@ -133,11 +133,12 @@ def test_coupled_robot_derivatives_match_central_differences(name):
     URDF's finger mimic as a joint equality, fingers driven redundantly.  ∇J, ∇²J exact."""
     _require(name)
     obj = build(load_problem(ROBOTS[name]))
-    rng = np.random.default_rng(1)
-    x = obj.x0 + 0.05 * rng.normal(size=obj.x0.size)
-    g = obj.grad(x)[1]
-    H = obj.hess(x)[2].to_dense()
-    h = 1e-6
+    _check_derivatives(obj, obj.x0 + 0.05 * np.random.default_rng(1).normal(size=obj.n))
+
+
+def _check_derivatives(obj, x, h: float = 1e-6) -> None:
+    """∇J and ∇²J at x against central differences of J and ∇J, 1e-6 relative (Frobenius)."""
+    g, H = obj.grad(x)[1], obj.hess(x)[2].to_dense()
     E = np.eye(x.size)
     g_fd = np.array([(obj.fun(x + h * e) - obj.fun(x - h * e)) / (2 * h) for e in E])
     H_fd = np.array([(obj.grad(x + h * e)[1] - obj.grad(x - h * e)[1]) / (2 * h) for e in E])
@@ -186,15 +187,7 @@ def test_panda_with_a_tendon_driven_mimic_gripper(tmp_path):
     obj = _panda_with_gripper_drive(tmp_path)
     assert obj.actuated_names[-1] == "servo_split" and obj.d == 8  # finger2 follows finger1
     assert [a.kind for a in obj.model.actuators] == ["general"] * 8  # kv: velocity bias too
-    rng = np.random.default_rng(2)
-    x = obj.x0 + 0.02 * rng.normal(size=obj.x0.size)
-    g, H = obj.grad(x)[1], obj.hess(x)[2].to_dense()
-    h = 1e-6
-    E = np.eye(x.size)
-    g_fd = np.array([(obj.fun(x + h * e) - obj.fun(x - h * e)) / (2 * h) for e in E])
-    H_fd = np.array([(obj.grad(x + h * e)[1] - obj.grad(x - h * e)[1]) / (2 * h) for e in E])
-    assert np.linalg.norm(g - g_fd) <= 1e-6 * np.linalg.norm(g)
-    assert np.linalg.norm(H - H_fd) <= 1e-6 * np.linalg.norm(H)
+    _check_derivatives(obj, obj.x0 + 0.02 * np.random.default_rng(2).normal(size=obj.n))
     result = solvers.minimize(obj, method="newton", tol=1e-6, criterion="relative")
     assert result.status == solvers.Status.CONVERGED, result.message
     v = validation.validate(obj, result.x)
