@@ -15,8 +15,8 @@ stderr with exit code 2.  With ``--debug`` they are re-raised instead, with
 the full traceback.  :class:`solvers.SolverError` (bad solver arguments) is
 treated the same way.
 
-Exit codes: 0 success, 1 a solve that ended without converging (its result
-is still printed), 2 a user error.
+Exit codes: 0 success, 1 a solve (or refinement) that ended without converging (its
+result is still printed) or a ``validate`` verdict FAIL, 2 a user error.
 """
 
 from __future__ import annotations
