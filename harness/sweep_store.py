@@ -149,25 +149,7 @@ def read_results(path: str | os.PathLike):
     Raises:
         SweepError: the file is not a sweep CSV.
     """
-    import pandas as pd
-
-    path = Path(path)
-    data = path.read_bytes()
-    data = data[: _complete_prefix(data)]
-    if not data:
-        return pd.DataFrame(columns=list(COLUMNS))
-    _check_header(path, data)
-    try:
-        frame = pd.read_csv(
-            io.BytesIO(data),
-            dtype=_READ_DTYPES,
-            **_exact_floats(pd.__version__),
-            keep_default_na=False,
-            na_values=[""],
-        )
-    except (ValueError, pd.errors.ParserError) as e:
-        raise SweepError(f"{path}: cannot parse the sweep CSV: {one_line(str(e))}") from None
-    return frame
+    return _read_csv(path, COLUMNS, _READ_DTYPES, "sweep CSV")
 
 
 class ResultsFile:
@@ -247,24 +229,29 @@ def read_iterations(path: str | os.PathLike):
     Raises:
         SweepError: the file is not a sweep's iterations CSV.
     """
+    return _read_csv(path, ITERATION_COLUMNS, _IT_DTYPES, "iterations CSV")
+
+
+def _read_csv(path: str | os.PathLike, columns, dtypes: dict, what: str):
+    """Both CSVs' reader: the complete lines only, the header checked, floats exact."""
     import pandas as pd
 
     path = Path(path)
     data = path.read_bytes()
     data = data[: _complete_prefix(data)]
     if not data:
-        return pd.DataFrame(columns=list(ITERATION_COLUMNS)).astype(_IT_DTYPES)
-    _check_header(path, data, ITERATION_COLUMNS)
+        return pd.DataFrame(columns=list(columns)).astype(dtypes)
+    _check_header(path, data, columns)
     try:
         return pd.read_csv(
             io.BytesIO(data),
-            dtype=_IT_DTYPES,
+            dtype=dtypes,
             **_exact_floats(pd.__version__),
             keep_default_na=False,
             na_values=[""],
         )
     except (ValueError, pd.errors.ParserError) as e:
-        raise SweepError(f"{path}: cannot parse the iterations CSV: {one_line(str(e))}") from None
+        raise SweepError(f"{path}: cannot parse the {what}: {one_line(str(e))}") from None
 
 
 class IterationsFile:
