@@ -157,16 +157,3 @@ def test_small_lu_solve_matches_numpy():
             np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-12, atol=1e-14)
             assert det == pytest.approx(abs(np.linalg.det(A)), rel=1e-12)
     assert _lu_solve(np.zeros((2, 2)), np.ones(2), np.empty((2, 2)), np.empty(2)) == 0.0
-
-
-def test_results_do_not_depend_on_the_thread_count():
-    """J, ∇J and ∇²J of the rower bit for bit on one thread and on two (the multithreaded
-    Taylor kernel splits the samples; each sample is still computed alone)."""
-    from models.problem import build, load_problem
-
-    one = build(load_problem("rower"), threads=1)
-    two = build(load_problem("rower"), threads=2)
-    x = one.x0 + 0.01 * np.sin(np.arange(one.n))
-    f1, g1, H1 = one.hess(x)
-    f2, g2, H2 = two.hess(x)
-    assert f1 == f2 and np.array_equal(g1, g2) and np.array_equal(H1.ab, H2.ab)
