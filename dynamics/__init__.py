@@ -1,9 +1,9 @@
 """Rigid-body dynamics on SE(3) with exact derivatives (Lee et al. 2005, sections III–IV).
 
-Public functions take a frozen :class:`models.Model` and arrays q, q̇, q̈ of
+Public functions take a frozen :class:`lienewton.models.Model` and arrays q, q̇, q̈ of
 shape (T, n) (or (n,) for one sample) and return arrays batched the same
 way.  They validate their inputs and run the compiled fast path
-(:mod:`dynamics.fast`); :mod:`dynamics.reference` is the plain numpy
+(:mod:`lienewton.dynamics.fast`); :mod:`lienewton.dynamics.reference` is the plain numpy
 transcription of the paper's recursions that the fast path is tested against.
 
 x = (q, q̇, q̈) is the concatenated state of size 3n used for second
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 # Before anything imports numba, which reads NUMBA_CACHE_DIR once: a per-user cache folder
 # unless the user has chosen one (see dynamics.compiled for why that is safe).
-from dynamics import compiled
+from lienewton.dynamics import compiled
 
 compiled.configure_cache()
 
@@ -25,9 +25,9 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from dynamics import reference  # noqa: E402
-from dynamics._validate import check_state  # noqa: E402
-from models.model import Model  # noqa: E402
+from lienewton.dynamics import reference  # noqa: E402
+from lienewton.dynamics._validate import check_state  # noqa: E402
+from lienewton.models.model import Model  # noqa: E402
 
 __all__ = [
     "compiled",
@@ -42,15 +42,15 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    """``dynamics.fast``, imported on first use: it imports numba (about 0.4 s), which
-    ``import dynamics`` (and so ``lienewton --help``) should not pay for."""
+    """``lienewton.dynamics.fast``, imported on first use: it imports numba (about 0.4 s), which
+    ``import lienewton.dynamics`` (and so ``lienewton --help``) should not pay for."""
     if name == "fast":
-        return importlib.import_module("dynamics.fast")
+        return importlib.import_module("lienewton.dynamics.fast")
     raise AttributeError(f"module 'dynamics' has no attribute {name!r}")
 
 
 def _fast():
-    from dynamics import fast
+    from lienewton.dynamics import fast
 
     return fast
 
@@ -69,7 +69,7 @@ def inverse_dynamics(model: Model, q, qd, qdd, tau_ext=None, *, threads: int | N
         tau_ext: optional (T, n) or (n,) external joint torques (they help,
             so they are subtracted).
         threads: compiled-kernel threads; None: one, or ``$LIENEWTON_THREADS``
-            (:func:`dynamics.compiled.default_threads`).
+            (:func:`lienewton.dynamics.compiled.default_threads`).
     Returns:
         tau: same shape as q.
     """

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from models.errors import InputError
-from models.model import Model
+from lienewton.models.errors import InputError
+from lienewton.models.model import Model
 
 
 def check_state(model: Model, **arrays: np.ndarray | None) -> tuple[list[np.ndarray], bool]:

@@ -52,8 +52,8 @@ class Split:
     """The split u = Ŵ⁻¹ M φ⁻¹ τ_e at every sample, with its first and second variations.
 
     M = G_a (= A G for a moment matrix A), φ = Mᵀ Ŵ⁻¹ M, τ_e = Gᵀ τ_r; b = φ⁻¹ τ_e, so
-    u = Ŵ⁻¹ M b (eqs. 64–73, with eq. 75 corrected as in ERRATA.md: the derivatives here
-    are taken of this closed form, not of the print).
+    u = Ŵ⁻¹ M b (eqs. 64–73; the printed eq. 75 is wrong for more than one redundant
+    actuator, so the derivatives here are taken of this closed form, not of the print).
 
     Args:
         G: (T, n, d); tau_r: (T, n); actuated: (na,) joint indices or (na, n) moment

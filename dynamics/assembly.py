@@ -1,8 +1,9 @@
 """Compiled assembly of ∇J and the banded ∇²J from the per-sample stage derivatives (eq. 9).
 
-The plain path in :meth:`dynamics.objective.TrajectoryObjective.hess` forms each sample's
-(k+1)d × (k+1)d block with batched numpy products and scatters it with ``bincount``;
-this kernel does the same in one pass over the samples, using the structure of the
+The one production path of :meth:`lienewton.dynamics.objective.TrajectoryObjective.assemble`.
+The plain numpy sums it is tested against (tests/oracles.py) form each sample's
+(k+1)d × (k+1)d block with batched products and scatter it with ``bincount``; this
+kernel does the same in one pass over the samples, using the structure of the
 spline map instead of its dense matrix: z = (y, ẏ, ÿ) at sample s is
 z[a·d + j] = Σ_l b[s, a, l] p[first_s + l, j], so with ∂u/∂z = D,
 
@@ -11,7 +12,7 @@ z[a·d + j] = Σ_l b[s, a, l] p[first_s + l, j], so with ∂u/∂z = D,
 
 For the two-link (60 samples, 2 joints) the numpy assembly was 59.5 µs of a 208 µs
 Hessian and this kernel 37.7 µs in a first dense version (measured); the structured one
-here is tested equal to the plain path in tests/test_objective.py.
+here is tested equal to the plain sums in tests/test_objective.py.
 
 Shapes: du (Ns, nu, 3d); b (Ns, 3, k+1); w, lam, curv (Ns,) / (Ns, nu); Hc (Ns, 3d, 3d).
 """
@@ -21,9 +22,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from dynamics.compiled import as_f64, as_i64
+from lienewton.dynamics.compiled import as_f64, as_i64
 
-# No ``inline="always"``: numba's IR inlining only slowed compilation (see dynamics/fast.py).
+# No ``inline="always"``: numba's IR inlining only slowed compilation (see dynamics/fast_kernel.py).
 _opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
 
 
@@ -79,7 +80,7 @@ def assemble(du, b, w, lam, curv, Hc, use_hc, d, gidx, hidx, g, ab):
 def assemble_banded(du, b, w, lam, curv, Hc, d: int, gidx, hidx, size_g: int, size_ab: int):
     """(g (size_g,), ab (size_ab,)): :func:`assemble` into fresh zero arrays.
 
-    Every array is normalised (:func:`dynamics.compiled.as_f64`), so :func:`assemble` has
+    Every array is normalised (:func:`lienewton.dynamics.compiled.as_f64`), so :func:`assemble` has
     the one specialisation :func:`warm_signatures` lists.
     """
     g = np.zeros(size_g)

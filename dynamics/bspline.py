@@ -6,7 +6,7 @@ fixed set of times are basis matrices times P.  Basis functions come from
 points on each knot span, so the integrand is smooth on every panel.
 
 Conventions: ``degree`` is the polynomial degree (3 = cubic, the default; the
-paper's "order three" is read as cubic, see ERRATA.md); m control points per
+paper's "order three" is read as cubic); m control points per
 joint; the knot vector repeats 0 and t_f ``degree + 1`` times and spaces the
 interior knots uniformly (or as given).
 """
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import BSpline
 
-from models.errors import ProblemError
+from lienewton.models.errors import ProblemError
 
 DEFAULT_DEGREE = 3
 DEFAULT_POINTS_PER_SPAN = 10
@@ -120,7 +120,7 @@ class ClampedBSpline:
         to rounding: each insertion is a convex combination).
 
         The finer space contains the coarser curve, so a minimum over it is no higher
-        (``harness.refine`` uses this to warm-start a finer level).  A uniform basis
+        (``lienewton.harness.refine`` uses this to warm-start a finer level).  A uniform basis
         stays uniform: its halved knots are :meth:`uniform` (2S + k) to rounding.
 
         Args:

@@ -1,16 +1,21 @@
 """Stage for a closed chain: z = (y, ẏ, ÿ) of the independent joints ↦ actuated torques u.
 
-The chain of ../shared/DESIGN.md, per sample:
+The objective (:mod:`lienewton.dynamics.objective`) is a chain of per-sample maps,
+P ↦ z ↦ u ↦ ℓ; for a closed chain the stage z ↦ u is itself a chain of three maps, per
+sample:
 
     z ──(loops, implicit)──> x = (q, q̇, q̈), G ──(tree ID)──> τ_r ──(split)──> u
 
+each with its value, first derivative and second-order contraction, composed below by
+the chain rule:
+
 * loops (section III-C): h(q) = 0 is solved for the dependent joints; q̇ = G ẏ and
   q̈ = G ÿ + D²q[ẏ, ẏ].  Their derivatives with respect to z need D²q, D³q and
-  D⁴q[·, ·, ẏ, ẏ] of the implicit map q(y), from :mod:`dynamics.loop_taylor`;
+  D⁴q[·, ·, ẏ, ẏ] of the implicit map q(y), from :mod:`lienewton.dynamics.loop_taylor`;
 * tree ID: τ_r = ID(q, q̇, q̈) − τ_ext, the reduced system (eqs. 29–31), with its exact
-  first and contracted second derivatives from :mod:`dynamics.fast`;
+  first and contracted second derivatives from :mod:`lienewton.dynamics.fast`;
 * split (eqs. 61, 64–73): the weighted minimum-norm u with G_aᵀ u = Gᵀ τ_r
-  (:class:`dynamics.actuation.Split`); exactly actuated chains are its square case.
+  (:class:`lienewton.dynamics.actuation.Split`); exactly actuated chains are its square case.
 
 With weights λ on u, s = λᵀu has ∂s/∂τ_r = ν = G φ⁻¹ G_aᵀ Ŵ⁻¹ λ, so the tree kernel is
 run once with weights ν, and (the generic second-order chain rule)
@@ -18,7 +23,7 @@ run once with weights ν, and (the generic second-order chain rule)
     ∇²_z s = X_zᵀ (Σ ν_k ∇²τ_r,k) X_z + Σ μ ∂²(x, G)/∂z² + d²s_split[(∂G, ∂τ_r)(z), ·],
 
 with μ = ((∂τ_r/∂x)ᵀν, ∂s/∂G).  These replace the paper's eqs. 62–63 and 74–78 (whose
-eq. 75 is wrong for more than one redundant actuator, ERRATA.md); central differences
+eq. 75 is wrong for more than one redundant actuator); central differences
 decide, in tests/test_closed_chain_derivatives.py.
 
 The split minimises only Σ w_k u_k² with the cost's weights; a soft torque-limit penalty
@@ -29,15 +34,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynamics import fast
-from dynamics.actuation import Split
-from dynamics.loop_taylor import LoopDerivatives
-from dynamics.loops import LoopClosure
-from models.model import Model
+from lienewton.dynamics import fast
+from lienewton.dynamics.actuation import Split
+from lienewton.dynamics.loop_taylor import LoopDerivatives
+from lienewton.dynamics.loops import LoopClosure
+from lienewton.models.model import Model
 
 
 class ClosedChainTorques:
-    """Stage u(z) for a closed chain; the tree's :class:`dynamics.objective.TreeTorques` twin.
+    """Stage u(z) for a closed chain.
+
+    The twin of the tree's :class:`lienewton.dynamics.objective.TreeTorques`.
 
     Args:
         model: the tree with its loop-closing equalities.
@@ -47,7 +54,6 @@ class ClosedChainTorques:
             Aᵀu: gears, fixed-tendon transmissions), passed to the split as G_a = A G.
         weights: (na,) Ŵ of the split (the cost's weights).
         tau_ext: (n,) constant external joint torques, or None.
-        fast: compiled loop kernels; False runs the numpy reference path throughout.
         ranges: optional (joints, lo, hi) of dependent joints kept in [lo, hi] softly: each
             adds an output q_j − (lo + hi)/2 after the torques, which the cost penalises
             beyond (hi − lo)/2 (control-point bounds cannot reach dependent joints).
@@ -56,7 +62,7 @@ class ClosedChainTorques:
     """
 
     def __init__(self, model: Model, loop: LoopClosure, actuated, weights, tau_ext=None,
-                 threads: int | None = None, fast: bool = True, ranges=None):  # fmt: skip
+                 threads: int | None = None, ranges=None):  # fmt: skip
         self.model, self.loop = model, loop
         actuated = np.asarray(actuated)
         # an index array stays integer (the split's index path); a moment matrix is float
@@ -74,9 +80,8 @@ class ClosedChainTorques:
             raise ValueError("soft ranges are for dependent joints; bound independent ones")
         self.n_torques = len(self.actuated)
         self.n_in, self.n_out = loop.independent.size, self.n_torques + self.ranged.size
-        self.fast = fast
         loop.compiled().threads = threads
-        self.derivs = LoopDerivatives(loop, fast=fast)
+        self.derivs = LoopDerivatives(loop)
         # (y, w) where every continuation starts: the reference pose, or the start pose
         self.start = (loop.q_ref[loop.independent].copy(), loop.q_ref[loop.dependent].copy())
         self._states = None
@@ -91,19 +96,30 @@ class ClosedChainTorques:
         The assembly mode is the one reached by continuation in time
         (:meth:`LoopClosure.solve`: sub-steps of at most MAX_CONTINUATION_STEP, each from
         the first-order prediction) from :attr:`start`, the closed (y, w) at the start pose
-        set by ``models.problem.build`` (default the reference pose).  Always the same
+        set by ``lienewton.dynamics.build`` (default the reference pose).  Always the same
         start, so u is a function of y alone and runs are reproducible.  Raises
         LoopClosureError where Newton fails, J_w becomes singular, or det J_w has left the
         start's sign (a singular pose crossed between samples).
         """
-        q, J = self.loop.solve(y, start=self.start, return_jacobian=True, fast=self.fast)
-        # the start's assembly mode: det J_w keeps its sign there (models.problem.build may
+        q, J = self.solve_loops(y)
+        # the start's assembly mode: det J_w keeps its sign there (dynamics.build may
         # replace self.start after construction, hence keyed on it)
         key = tuple(np.concatenate(self.start).tolist())
         if self._mode is None or self._mode[0] != key:
             self._mode = (key, self.loop.mode_sign(*self.start))
         self.loop.check_conditioning(q, J[:, :, self.loop.dependent], self._mode[1])
         return q, J
+
+    def solve_loops(self, y):
+        """q (Ns, n) closed from :attr:`start` by continuation and J (Ns, r, n), compiled
+        (:meth:`LoopClosure.solve`)."""
+        return self.loop.solve(y, start=self.start, return_jacobian=True)
+
+    def gamma(self, q, qd, yd, G, Jw_inv) -> np.ndarray:
+        """γ = D²q[ẏ, ẏ] (Ns, n), the part of q̈ that ÿ does not drive: 2 c₂ along ẏ from
+        the compiled Taylor kernel (:mod:`lienewton.dynamics.loop_taylor`); it equals
+        [0; −J_w⁻¹ J̇q̇] (eqs. 83–86)."""
+        return 2 * self.derivs.taylor(q, G, Jw_inv, yd[:, None], 2)[2, :, 0]
 
     def states(self, y, yd, ydd):
         """q, q̇, q̈ (Ns, n) of all joints, G (Ns, n, d) and J_w⁻¹ (Ns, r, r).
@@ -117,14 +133,7 @@ class ClosedChainTorques:
         q, J = self.close(y)
         G, Jw_inv = self.derivs.first(q, J)
         qd = np.einsum("tnd,td->tn", G, yd)
-        if self.fast:  # γ = D²q[ẏ, ẏ] = 2 c₂ along ẏ (dynamics.loop_taylor)
-            gamma = 2 * self.loop.compiled().taylor(q, G, Jw_inv, yd[:, None], 2)[2, :, 0]
-        else:
-            gamma = np.zeros_like(qd)
-            gamma[:, self.loop.dependent] = -np.einsum(
-                "trs,ts->tr", Jw_inv, self.loop.bias(q, qd)
-            )
-        qdd = np.einsum("tnd,td->tn", G, ydd) + gamma
+        qdd = np.einsum("tnd,td->tn", G, ydd) + self.gamma(q, qd, yd, G, Jw_inv)
         out = (q, qd, qdd, G, Jw_inv)
         self._states = (key, out)
         return out

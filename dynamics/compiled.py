@@ -1,14 +1,14 @@
-"""Compiled-kernel set-up: numba's cache folder, the thread default, and the warm-up.
+"""Compiled-kernel configuration: numba's cache folder, the thread default, array normalisers.
 
-The kernels in :mod:`dynamics.fast`, :mod:`dynamics.loop_kernel` and
-:mod:`dynamics.assembly` are compiled by numba on first use and cached on disk.
-This module keeps that cost out of every timing:
+The kernels in :mod:`lienewton.dynamics.fast_kernel`, :mod:`lienewton.dynamics.loop_kernel`
+and :mod:`lienewton.dynamics.assembly` are compiled by numba on first use and cached on
+disk.  This module holds what every kernel module needs and imports none of them (the
+warm-up, which imports them all, is :mod:`lienewton.dynamics.warmup`):
 
 - :func:`configure_cache` (run by ``dynamics/__init__.py`` before numba is imported)
   points ``NUMBA_CACHE_DIR`` at a per-user folder, unless the user has set it.
-- :func:`warm_up` compiles every kernel a solve uses, or loads it from the cache, with
-  exactly the argument types the wrappers pass, so no timer ever sees a compilation.
-  The first time it prints one line on stderr.
+- :func:`as_f64`, :func:`as_i64`, :func:`as_bool` give every kernel argument one
+  layout, so each kernel has one specialisation.
 - :func:`resolve_threads` gives the kernels' thread count: one, unless the caller passes
   ``threads=`` or sets :data:`THREADS_ENV`.  The multithreaded variants are compiled only
   when more than one thread is asked for.
@@ -27,21 +27,16 @@ from __future__ import annotations
 
 import os
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
-from models.errors import InputError
+from lienewton.models.errors import InputError
 
 CACHE_ENV = "NUMBA_CACHE_DIR"
 THREADS_ENV = "LIENEWTON_THREADS"
+# The one line :func:`lienewton.dynamics.warmup.warm_up` prints when it compiles.
 MESSAGE = "lienewton: compiling kernels, first run only"
-
-# Thread settings (False: one thread, True: the parallel variants too) already warmed up.
-_WARM: set[bool] = set()
 
 
 def user_cache_dir() -> Path:
@@ -129,8 +124,8 @@ def as_f64(a) -> np.ndarray:
     """``a`` as a C-contiguous, writable float64 array (a copy only when it is not one).
 
     The kernels' wrappers pass every array through these three, so that each kernel has
-    exactly one specialisation: the one :func:`warm_up` compiles.  A strided or read-only
-    array would otherwise compile another, about a minute each.
+    exactly one specialisation: the one :func:`lienewton.dynamics.warmup.warm_up` compiles.
+    A strided or read-only array would otherwise compile another, about a minute each.
     """
     return np.require(a, dtype=np.float64, requirements=("C", "W", "A"))
 
@@ -143,59 +138,3 @@ def as_i64(a) -> np.ndarray:
 def as_bool(a) -> np.ndarray:
     """``a`` as a C-contiguous, writable bool array."""
     return np.require(a, dtype=np.bool_, requirements=("C", "W", "A"))
-
-
-def _is_cached(dispatcher, sig: tuple) -> bool:
-    """Whether numba would load ``sig`` (in memory or in its on-disk cache) rather than compile.
-
-    Reads numba's cache index with private calls; on any surprise it answers False, which
-    at worst prints the "compiling" line when nothing compiles.
-    """
-    try:
-        if sig in dispatcher.overloads:
-            return True
-        cache = dispatcher._cache
-        key = cache._index_key(sig, dispatcher.targetctx.codegen())
-        return key in cache._cache_file._load_index()
-    except Exception:
-        return False
-
-
-def _jobs(parallel: bool) -> list[tuple[Callable, tuple]]:
-    """(dispatcher, argument types) of every kernel a solve calls."""
-    from dynamics import assembly, fast, loop_kernel
-
-    return [*fast.warm_signatures(parallel), *loop_kernel.warm_signatures(parallel),
-            *assembly.warm_signatures()]  # fmt: skip
-
-
-def warm_up(threads: int | None = None, stream: TextIO | None = None) -> float:
-    """Compile every kernel, or load it from the cache, before any timer starts.
-
-    Args:
-        threads: as for the kernels (None: :func:`default_threads`); above one, the
-            multithreaded variants are compiled too.
-        stream: where the one-line notice goes (default stderr); printed only when
-            something will actually be compiled.
-    Returns:
-        The seconds spent (0.0 when already warm in this process).
-    """
-    parallel = resolve_threads(threads) > 1
-    if parallel in _WARM:
-        return 0.0
-    start = time.perf_counter()
-    jobs = _jobs(parallel)
-    missing = [(d, sig) for d, sig in jobs if not _is_cached(d, sig)]
-    out = sys.stderr if stream is None else stream
-    if missing:
-        where = os.environ.get(CACHE_ENV) or "__pycache__ next to the sources"
-        print(f"{MESSAGE} (cached in {where}) ...", end="", file=out, flush=True)
-    for dispatcher, sig in jobs:
-        dispatcher.compile(sig)  # loads from the cache when it can
-    elapsed = time.perf_counter() - start
-    if missing:
-        print(f" {elapsed:.0f} s", file=out, flush=True)
-    _WARM.add(parallel)
-    if parallel:
-        _WARM.add(False)  # the serial kernels are part of the parallel set
-    return elapsed

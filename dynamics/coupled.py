@@ -1,6 +1,6 @@
 """Linear joint couplings of a tree, and the stage that maps them to actuator forces.
 
-A *coupling* (``models.model.Coupling``) is a scalar holonomic constraint
+A *coupling* (``lienewton.models.model.Coupling``) is a scalar holonomic constraint
 aᵀq − a0 = Σ_i poly[i] (bᵀq − b0)^i: MuJoCo's joint and fixed-tendon equalities, and a
 problem's ``[hold]`` locks.  When every one is linear (poly[2:] = 0) they are the rows
 
@@ -38,9 +38,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dynamics import fast
-from models.errors import ProblemError
-from models.model import Coupling, Model
+from lienewton.dynamics import fast
+from lienewton.models.errors import ProblemError
+from lienewton.models.model import Coupling, Model
 
 # a pivot below this, relative to the row's largest coefficient, is taken as zero: the row
 # is then a combination of the earlier ones (coefficients are O(1) gears and tendon arms)
@@ -204,7 +204,7 @@ class CoupledTreeTorques:
     z = (y, ẏ, ÿ) of the d independent joints; (q, q̇, q̈) = (E y + c, E ẏ, E ÿ);
     τ = ID(q, q̇, q̈) − τ_ext (n,); u = C τ (na,) the actuator forces with Mᵀu = Eᵀτ,
     M = A E (see the module docstring).  Without couplings and with A = I this is
-    :class:`dynamics.objective.TreeTorques`.
+    :class:`lienewton.dynamics.objective.TreeTorques`.
 
     Args:
         model: the tree.

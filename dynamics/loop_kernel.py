@@ -1,12 +1,23 @@
-"""Fast path of :func:`dynamics.loop_taylor.implicit_taylor`: one compiled pass per direction.
+"""Compiled loop kernels: the implicit Taylor coefficients and the loop-closing Newton solve.
 
-The reference recomputes the residual's Taylor series from scratch for every order.  Here
-the orders are filled in one sweep: the m-th coefficient of h depends on c_m only through
-J c_m, which enters the twists' (m−1)-th coefficient as Σ_{j ⪯ k} S_j · m c_{m,j}
-(eq. 80's Jacobian columns).  So coefficient m is computed with c_m = 0, the dependent
-part solved as c_m = −J_w⁻¹ h_m, and the twist, anchor and rotation coefficients of
-order m are corrected by that increment; nothing is recomputed.  Tested against the
-reference in tests/test_loop_taylor.py.
+Every function here works on plain arrays;
+:class:`lienewton.dynamics.loop_compiled.CompiledLoops` packs a
+:class:`lienewton.dynamics.loops.LoopClosure` into them and picks the threads.
+
+Taylor coefficients (the one production path of
+:meth:`lienewton.dynamics.loop_taylor.LoopDerivatives.derivatives`), one compiled pass per
+direction.  The oracle :func:`lienewton.dynamics.loop_reference.implicit_taylor`
+recomputes the residual's Taylor series from scratch for every order.  Here the orders
+are filled in one sweep: the m-th coefficient of h depends on c_m only through J c_m,
+which enters the twists' (m−1)-th coefficient as Σ_{j ⪯ k} S_j · m c_{m,j} (eq. 80's
+Jacobian columns).  So coefficient m is computed with c_m = 0, the dependent part solved
+as c_m = −J_w⁻¹ h_m, and the twist, anchor and rotation coefficients of order m are
+corrected by that increment; nothing is recomputed.  Tested against the oracle in
+tests/test_closed_chain_derivatives.py.
+
+Loop solve (the one production path of :meth:`lienewton.dynamics.loops.LoopClosure.solve`):
+the residuals and Jacobians of :class:`~lienewton.dynamics.loops.LoopClosure` (same
+formulas) and Newton's method with continuation, per sample.
 """
 
 from __future__ import annotations
@@ -14,10 +25,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from dynamics.compiled import as_f64, as_i64, resolve_threads
-from dynamics.loops import LoopClosure
+from lienewton.dynamics.compiled import as_f64, as_i64
 
-# No ``inline="always"``: numba's IR inlining only slowed compilation (see dynamics/fast.py).
+# No ``inline="always"``: numba's IR inlining only slowed compilation (see dynamics/fast_kernel.py).
 _opts = dict(cache=True, fastmath=False, error_model="numpy", boundscheck=False)
 
 
@@ -214,16 +224,19 @@ def _taylor_chunks(parent, S, c1, Jw_inv, dep, eq_kind, eq_frames, P0, R0, relro
                     P0[lo:hi], R0[lo:hi], relrot, row_sel, order, out[:, lo:hi])  # fmt: skip
 
 
-# Below this many (sample, direction) pairs per thread, threads cost more than they save.
+# Below this many (sample, direction) pairs per thread, threads cost more than they save
+# (read at call time by CompiledLoops.taylor, so a test may lower it).
 MIN_PAIRS_PER_THREAD = 1024
 
 
-def implicit_taylor_fast(loop: LoopClosure, q, G, Jw_inv, dirs, order: int) -> np.ndarray:
-    """As :func:`dynamics.loop_taylor.implicit_taylor`, compiled; (order + 1, T, D, n)."""
+def implicit_taylor_fast(loop, q, G, Jw_inv, dirs, order: int) -> np.ndarray:
+    """Taylor coefficients of q(y + εa) of a :class:`~lienewton.dynamics.loops.LoopClosure`
+    ``loop``, compiled: as the oracle :func:`lienewton.dynamics.loop_reference.implicit_taylor`,
+    (order + 1, T, D, n)."""
     return loop.compiled().taylor(q, G, Jw_inv, dirs, order)
 
 
-# --- compiled residual, Jacobian and Newton solve (fast path of LoopClosure.solve) ----
+# --- compiled residual, Jacobian and Newton solve (LoopClosure.solve) -----------------
 
 
 @nb.njit(**_opts)
@@ -555,86 +568,9 @@ def _zero_order(parent, screw, home, eq_frames, offsets, locals_, q, S, P0, R0):
                 R0[t, e, side] = Tb[:3, :3]
 
 
-class CompiledLoops:
-    """The loop data of a :class:`LoopClosure` in the compiled kernels' layout.
-
-    Every array is C-contiguous and writable (:func:`dynamics.compiled.as_f64`), so each
-    kernel has the one specialisation :func:`warm_signatures` lists.
-    """
-
-    def __init__(self, loop: LoopClosure):
-        model = loop.model
-        ne = len(loop.eqs)
-        self.kinds = as_i64([0 if e.type == "connect" else 1 for e in loop.eqs])
-        self.frames = as_i64(np.array(
-            [[model.bodies[e.body1].frame, model.bodies[e.body2].frame] for e in loop.eqs],
-            np.int64,
-        ).reshape(ne, 2))  # fmt: skip
-        self.offsets = as_f64(np.array(
-            [[model.bodies[e.body1].offset, model.bodies[e.body2].offset] for e in loop.eqs]
-        ).reshape(ne, 2, 4, 4))  # fmt: skip
-        self.locals_ = as_f64(np.array(
-            [
-                [e.anchor1 if e.type == "connect" else e.relpose[:3, 3], e.anchor2]
-                for e in loop.eqs
-            ],
-            dtype=float,
-        ).reshape(ne, 2, 3))  # fmt: skip
-        self.relrot = as_f64(np.array([e.relpose[:3, :3] for e in loop.eqs]).reshape(ne, 3, 3))
-        self.masks = as_f64(np.array([[c1, c2] for c1, c2 in loop._moves]).reshape(ne, 2, model.n))
-        self.nrow = int(sum(3 if k == 0 else 6 for k in self.kinds))
-        self.model_arrays = (as_i64(model.parent), as_f64(model.screw), as_f64(model.home))
-        self.rows = as_i64(loop.rows)
-        self.indep = as_i64(loop.independent)
-        self.dep = as_i64(loop.dependent)
-        self.threads: int | None = None  # None: dynamics.compiled.default_threads()
-
-    def newton(self, y, w0, sequential: bool, tol: float, max_iter: int, y_start=None,
-               max_step: float = np.inf):  # fmt: skip
-        """(q (T, n), err (T,), first failing sample or −1, J (T, r, n)); see
-        :func:`_newton_samples`."""
-        y = as_f64(y)
-        T = y.shape[0]
-        q = np.zeros((T, self.model_arrays[0].shape[0]))
-        err = np.zeros(T)
-        J = np.zeros((T, self.rows.size, q.shape[1]))
-        w0 = as_f64(np.atleast_2d(w0))
-        bad = _newton_samples(
-            *self.model_arrays, self.kinds, self.frames, self.offsets, self.locals_,
-            self.relrot, self.masks, self.nrow, self.rows, self.indep, self.dep, y, w0,
-            bool(sequential), as_f64(y[0] if y_start is None else y_start),
-            float(max_step), float(tol), int(max_iter), q, err, J,
-        )  # fmt: skip
-        return q, err, int(bad), J
-
-    def taylor(self, q, G, Jw_inv, dirs, order: int) -> np.ndarray:
-        """Implicit Taylor coefficients (order + 1, T, D, n), poses computed here too."""
-        T, D, _ = dirs.shape
-        n = q.shape[1]
-        ne = self.kinds.size
-        q = as_f64(q)
-        S = np.empty((T, n, 6))
-        P0 = np.empty((T, ne, 2, 3))
-        R0 = np.empty((T, ne, 2, 3, 3))
-        _zero_order(*self.model_arrays, self.frames, self.offsets, self.locals_, q, S, P0, R0)
-        out = np.zeros((order + 1, T, D, n))
-        out[0] = q[:, None]
-        out[1] = np.einsum("tnd,tkd->tkn", G, dirs)
-        args = (self.model_arrays[0], S, as_f64(out[1]), as_f64(Jw_inv), self.dep, self.kinds,
-                self.frames, P0, R0, self.relrot, self.rows, int(order), out)  # fmt: skip
-        nthreads = resolve_threads(self.threads)
-        nchunks = min(T, (T * D) // MIN_PAIRS_PER_THREAD, nthreads)
-        if nchunks > 1:  # only then ask numba, which starts its thread pool on first use
-            nchunks = min(nchunks, nb.config.NUMBA_NUM_THREADS)
-        if nchunks > 1:
-            _taylor_chunks(*args, nchunks)
-        else:
-            _taylor(*args)
-        return out
-
-
 def warm_signatures(parallel: bool) -> list[tuple]:
-    """(kernel, argument types) of every call :class:`CompiledLoops` makes; with
+    """(kernel, argument types) of every call
+    :class:`lienewton.dynamics.loop_compiled.CompiledLoops` makes; with
     ``parallel`` the multithreaded Taylor kernel too.  Types of tiny stand-ins built
     by the same normalisers."""
     z = np.zeros

@@ -19,20 +19,24 @@ nonsingular; then q̇ = G ẏ with G = [I; −J_w⁻¹ J_y] and q̈ = G ÿ + γ 
 γ = [0; −J_w⁻¹ (J̇ q̇)] (the J̇q̇ of eqs. 83–86, computed here from the bodies' relative
 acceleration at q̈ = 0).
 
+The numpy residuals, Jacobians and J̇q̇ here fix the row selection and the joint split
+at set-up and serve the checks (conditioning, assembly mode); the per-sample solve runs
+compiled (:mod:`lienewton.dynamics.loop_kernel`, same formulas), and the numpy Taylor
+coefficients are the oracle :mod:`lienewton.dynamics.loop_reference`.
+
 Shapes: q (T, n); residuals (T, r); Jacobians (T, r, n).
 """
 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
-from dynamics.lie import Ad, bracket, exp_se3, skew
-from models.errors import LoopClosureError, ProblemError
-from models.model import Model
+from lienewton.dynamics.lie import Ad, bracket, exp_se3, skew
+from lienewton.models.errors import LoopClosureError, ProblemError
+from lienewton.models.model import Model
 
 # Solve the loops to machine precision: derivative tests divide residuals by FD steps.
 NEWTON_TOL = 1e-13
@@ -80,14 +84,6 @@ def kinematics(model: Model, q, qd=None):
             V[:, k] = Vp + S[:, k] * qd[:, k, None]
             A0[:, k] = Ap + bracket(V[:, k], S[:, k]) * qd[:, k, None]
     return (Tw, S) if qd is None else (Tw, S, V, A0)
-
-
-@dataclass(frozen=True)
-class _Rows:
-    """Stacked residual rows of all loops, before selection."""
-
-    kinds: tuple[str, ...]  # per equality
-    count: int
 
 
 class LoopClosure:
@@ -161,7 +157,7 @@ class LoopClosure:
                 f"is singular at the reference pose (σ_min = {sv.min():.3g}); choose another set"
             )
         self.q_ref = q_ref[0]
-        self._compiled = None  # dynamics.loop_kernel.CompiledLoops, built on first solve
+        self._compiled = None  # dynamics.loop_compiled.CompiledLoops, built on first solve
 
     def _choose(self, J, candidates):
         """The DOF-sized subset of ``candidates`` with the best-conditioned J_w at q_ref.
@@ -304,7 +300,7 @@ class LoopClosure:
         """J̇ q̇, (T, r)."""
         return self._bias_all(q, qd)[:, self.rows]
 
-    def solve(self, y, w0=None, start=None, fast: bool = True, return_jacobian: bool = False):
+    def solve(self, y, w0=None, start=None, return_jacobian: bool = False):
         """Close the loops at every sample: q with q[:, independent] = y.
 
         Newton's method on h(y, w) = 0, one more step after ‖h‖ < NEWTON_TOL.  Without
@@ -312,15 +308,15 @@ class LoopClosure:
         ``start`` (default: the reference pose, hence its assembly mode) to the first
         sample and on from sample to sample is cut into sub-steps of at most
         MAX_CONTINUATION_STEP, each solved from the first-order prediction.  With ``w0``
-        (T, n − d), all samples start from it at once.
+        (T, n − d), all samples start from it at once.  Compiled
+        (:mod:`lienewton.dynamics.loop_kernel`); tests/oracles.py holds the plain numpy
+        transcription it is tested against.
 
         Args:
             y: (T, d) independent joint positions.
             w0: optional (T, n − d) starting guess for the dependent joints.
             start: optional (y, w) pair, (d,) and (n − d,), a closed pose where the
                 continuation starts (default: the reference pose).
-            fast: use the compiled kernel (:mod:`dynamics.loop_kernel`); False runs the
-                numpy reference.
             return_jacobian: also return ∂h/∂q (T, r, n) at the solution.
         Returns:
             q (T, n), and J with ``return_jacobian``.
@@ -329,88 +325,32 @@ class LoopClosure:
                 does not converge or J_w is singular.
         """
         y = np.asarray(y, dtype=float)
-        T = y.shape[0]
         if start is None:
             y_first, first = self.q_ref[self.independent], self.q_ref[self.dependent]
         else:
             y_first, first = (np.asarray(a, dtype=float) for a in start)
-        if fast:
-            seq = w0 is None
-            q, err, bad, J = self.compiled().newton(
-                y, first[None] if seq else w0, seq, NEWTON_TOL, NEWTON_MAX_ITER,
-                y_start=y_first, max_step=MAX_CONTINUATION_STEP,
-            )  # fmt: skip
-            if bad >= 0:
-                names = [self.model.joint_names[i] for i in self.dependent]
-                raise LoopClosureError(
-                    f"loop closure did not converge at sample {bad} (residual "
-                    f"{-1.0 - err[bad]:.3g} after at most {NEWTON_MAX_ITER} Newton steps, or "
-                    f"J_w singular); dependent joints {names}"
-                )
-            return (q, J) if return_jacobian else q
-        if w0 is None:
-            out = np.empty((T, self.model.n))
-            w, y_prev = first[None], y_first
-            for t in range(T):
-                nsub = max(1, int(np.ceil(np.abs(y[t] - y_prev).max() / MAX_CONTINUATION_STEP)))
-                for s in range(1, nsub + 1):
-                    ys = (y_prev + (y[t] - y_prev) * s / nsub)[None]
-                    if nsub > 1:  # predictor w + G_w Δy from the last point
-                        qp = np.empty((1, self.model.n))
-                        qp[:, self.independent] = ys - (y[t] - y_prev) / nsub
-                        qp[:, self.dependent] = w
-                        J = self.jacobian(qp)[0]
-                        w = w + np.linalg.solve(
-                            J[:, self.dependent], -J[:, self.independent] @ (y[t] - y_prev) / nsub
-                        )
-                    qs = self._newton(ys, w, t0=t)
-                    w = qs[:, self.dependent]
-                out[t] = qs[0]
-                y_prev = y[t]
-        else:
-            out = self._newton(y, np.asarray(w0, dtype=float), t0=0)
-        return (out, self.jacobian(out)) if return_jacobian else out
+        seq = w0 is None
+        q, err, bad, J = self.compiled().newton(
+            y, first[None] if seq else w0, seq, NEWTON_TOL, NEWTON_MAX_ITER,
+            y_start=y_first, max_step=MAX_CONTINUATION_STEP,
+        )  # fmt: skip
+        if bad >= 0:
+            names = [self.model.joint_names[i] for i in self.dependent]
+            raise LoopClosureError(
+                f"loop closure did not converge at sample {bad} (residual "
+                f"{-1.0 - err[bad]:.3g} after at most {NEWTON_MAX_ITER} Newton steps, or "
+                f"J_w singular); dependent joints {names}"
+            )
+        return (q, J) if return_jacobian else q
 
     def compiled(self):
-        """The loop data in the compiled kernels' layout (:mod:`dynamics.loop_kernel`)."""
+        """The loop data in the compiled kernels' layout
+        (:class:`lienewton.dynamics.loop_compiled.CompiledLoops`), built on first use."""
         if self._compiled is None:
-            from dynamics.loop_kernel import CompiledLoops
+            from lienewton.dynamics.loop_compiled import CompiledLoops
 
             self._compiled = CompiledLoops(self)
         return self._compiled
-
-    def _newton(self, y, w, t0):
-        q = np.empty((y.shape[0], self.model.n))
-        q[:, self.independent] = y
-        q[:, self.dependent] = w
-        names = [self.model.joint_names[i] for i in self.dependent]
-        extra = 1
-        for _ in range(NEWTON_MAX_ITER):
-            h = self.residual(q)
-            err = np.linalg.norm(h, axis=1)
-            if np.all(err < NEWTON_TOL):
-                if extra == 0:
-                    return q
-                extra -= 1
-            Jw = self.jacobian(q)[:, :, self.dependent]
-            try:
-                step = np.linalg.solve(Jw, -h[..., None])[..., 0]
-            except np.linalg.LinAlgError:
-                t = t0 + int(np.argmax([np.linalg.cond(a) for a in Jw]))
-                raise LoopClosureError(
-                    f"loop closure: J_w singular at sample {t} (residual {err.max():.3g}); "
-                    f"dependent joints {names}"
-                ) from None
-            q[:, self.dependent] += step
-            if not np.all(np.isfinite(q)):
-                break
-        h = self.residual(q)
-        err = np.linalg.norm(h, axis=1)
-        bad = int(np.argmax(np.where(np.isfinite(err), err, np.inf)))
-        raise LoopClosureError(
-            f"loop closure did not converge at sample {t0 + bad} (residual {err[bad]:.3g} "
-            f"after {NEWTON_MAX_ITER} Newton steps); dependent joints {names}"
-        )
 
     def check_conditioning(self, q, Jw=None, mode_sign: float | None = None) -> np.ndarray:
         """σ_min of J_w at every sample, (T,); LoopClosureError where it collapses.
@@ -465,12 +405,3 @@ class LoopClosure:
         """q̇ = G ẏ, (T, n), and G (T, n, d)."""
         G = self.velocity_map(q)[0]
         return np.einsum("tnd,td->tn", G, yd), G
-
-    def accelerations(self, q, qd, ydd, G=None):
-        """q̈ = G ÿ + γ, γ = [0; −J_w⁻¹ J̇q̇], (T, n)."""
-        if G is None:
-            G = self.velocities(q, qd[:, self.independent])[1]
-        Jw = self.jacobian(q)[:, :, self.dependent]
-        gamma = np.zeros_like(qd)
-        gamma[:, self.dependent] = -np.linalg.solve(Jw, self.bias(q, qd)[..., None])[..., 0]
-        return np.einsum("tnd,td->tn", G, ydd) + gamma

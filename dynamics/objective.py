@@ -3,14 +3,20 @@
 J(P) = ∫₀^{t_f} ℓ(u(t, P)) dt ≈ Σ_s ω_s ℓ(u_s), with ℓ(u) = Σ_k w_k u_k²
 (+ an optional soft torque-limit penalty), where u are the actuated torques.
 
-Following ../shared/DESIGN.md the objective is a chain of per-sample maps:
+The objective is a chain of per-sample maps, each giving its value and derivatives to
+the next by the chain rule:
 
     P ──(spline, linear)──> z_s = (y, ẏ, ÿ)(t_s) ──(stage)──> u_s ──(cost)──> ℓ_s
+
+The spline map (:mod:`lienewton.dynamics.bspline`) is linear in the control points P;
+the cost (:class:`TorqueCost`) is ℓ(u) with its gradient λ and curvature; the stage is
+the one map that depends on the mechanism (a tree here, a closed chain in
+:mod:`lienewton.dynamics.closed_chain`, a coupled tree in :mod:`lienewton.dynamics.coupled`).
 
 The *stage* maps the independent coordinates to torques and gives its value,
 Jacobian ∂u/∂z and the contraction Σ_k λ_k ∂²u_k/∂z²; for a tree it is the
 inverse dynamics itself (:class:`TreeTorques`).  With λ = ∂ℓ/∂u the chain rule
-gives (ERRATA.md corrects eqs. 8–9, which drop the 2 and W)
+gives (the printed eqs. 8–9 drop the 2 and W)
 
     ∇J   = Σ_s ω_s B_sᵀ (∂u/∂z)ᵀ λ_s,
     ∇²J  = Σ_s ω_s B_sᵀ [(∂u/∂z)ᵀ ℓ''(u) (∂u/∂z) + Σ_k λ_k ∂²u_k/∂z²] B_s,
@@ -29,12 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dynamics import fast
-from dynamics.assembly import assemble_banded
-from dynamics.bspline import ClampedBSpline, Quadrature
-from models.errors import LoopClosureError, ProblemError
-from models.model import Model
-from solvers.banded import BandedHessian
+from lienewton.dynamics import fast
+from lienewton.dynamics.assembly import assemble_banded
+from lienewton.dynamics.bspline import ClampedBSpline, Quadrature
+from lienewton.models.errors import LoopClosureError, ProblemError
+from lienewton.models.model import Model
+from lienewton.solvers.banded import BandedHessian
 
 DEFAULT_LIMIT_WEIGHT = 100.0
 
@@ -123,7 +129,7 @@ class TorqueCost:
 
 
 class TrajectoryObjective:
-    """J over the free B-spline control points; implements ``solvers.Objective``.
+    """J over the free B-spline control points; implements ``lienewton.solvers.Objective``.
 
     Args:
         stage: maps (y, ẏ, ÿ) of the d independent joints to nu torques
@@ -236,12 +242,10 @@ class TrajectoryObjective:
         eye = np.eye(d)
         self._Z = np.einsum("sal,jc->sajlc", bl, eye).reshape(len(first), 3 * d, L)
         self._b = np.ascontiguousarray(bl)  # the same map, unexpanded (dynamics.assembly)
-        self._wZ = quad.w[:, None, None] * self._Z
         self._cols = cols
         # scatter indices: gradient into (m·d,), Hessian lower band into (L, m·d)
         self._gidx = (cols[:, :, None] * d + np.arange(d)).reshape(len(first), L)
         alpha, beta = np.tril_indices(L)
-        self._lower = (alpha, beta)
         self._L = L
         self._hidx = (alpha - beta) * (m * d) + (first[:, None] * d + beta)
 
@@ -279,9 +283,6 @@ class TrajectoryObjective:
 
     # the last loop-closure failure met (a reason for a run that ends non-finite)
     infeasible: str = ""
-    # assemble ∇J and ∇²J with the compiled kernel; False runs the plain numpy path (the
-    # reference the kernel is tested against)
-    fast_assembly: bool = True
 
     def fun(self, x) -> float:
         """J(x); +inf where a loop closure fails (the line search then backtracks; the
@@ -321,6 +322,19 @@ class TrajectoryObjective:
         phi, dphi = self.terminal_penalty(x)
         return float(self.quad.w @ val) + phi, self._gradient(du @ self._Z, lam, dphi)
 
+    def assemble(self, du, lam, curv, Hc, dphi):
+        """∇J over the free control points (N,) and the lower band of ∇²J over all of them,
+        flat (L·m·d,), from the per-sample stage derivatives: du (Ns, nu, 3d), λ and ℓ''
+        (Ns, nu), Hc (Ns, 3d, 3d) or None (Gauss–Newton), dphi the penalty's gradient.
+
+        Compiled (:mod:`lienewton.dynamics.assembly`); tests/oracles.py holds the plain
+        numpy sums it is tested against.
+        """
+        d, m = self.d, self.spline.n_ctrl
+        G, ab = assemble_banded(du, self._b, self.quad.w, lam, curv, Hc, d, self._gidx,
+                                self._hidx, m * d, self._L * m * d)  # fmt: skip
+        return (G + dphi)[self.n_fixed_start * d : (m - self.n_fixed_end) * d], ab
+
     def hess(self, x, gauss_newton: bool = False):
         """(J, ∇J, ∇²J) with ∇²J a :class:`BandedHessian`.
 
@@ -345,20 +359,7 @@ class TrajectoryObjective:
             nan = np.full(self.n, np.nan)
             return np.inf, nan, BandedHessian(np.full((self.bandwidth + 1, self.n), np.nan))
         phi, dphi = self.terminal_penalty(x)
-        if self.fast_assembly:  # the same sums, compiled (dynamics.assembly)
-            G, ab = assemble_banded(du, self._b, self.quad.w, lam, curv,
-                                    None if gauss_newton else Hc, d, self._gidx, self._hidx,
-                                    m * d, self._L * m * d)  # fmt: skip
-            g = (G + dphi)[self.n_fixed_start * d : (m - self.n_fixed_end) * d]
-        else:
-            Ju = du @ self._Z  # (Ns, nu, L)
-            g = self._gradient(Ju, lam, dphi)
-            # local (k+1)d blocks, weighted: Juᵀ ℓ'' Ju + Zᵀ (Σ λ_k ∂²u_k) Z
-            local = np.swapaxes(Ju, 1, 2) @ (curv[:, :, None] * Ju) * self.quad.w[:, None, None]
-            if not gauss_newton:
-                local += np.swapaxes(self._wZ, 1, 2) @ Hc @ self._Z
-            local = local[:, self._lower[0], self._lower[1]]
-            ab = np.bincount(self._hidx.ravel(), local.ravel(), minlength=self._L * m * d)
+        g, ab = self.assemble(du, lam, curv, None if gauss_newton else Hc, dphi)
         ab = ab.reshape(self._L, m * d)
         if self.terminal is not None:  # ∇²Φ = P ⊗ I_d, on the last two control points
             P = self.terminal[4]

@@ -1,17 +1,20 @@
-"""Reference path: the paper's body-frame recursions, written plainly in numpy.
+"""The oracle: the paper's body-frame recursions, written plainly in numpy.
+
+This is not a production path: nothing in the library calls it.  It is the
+paper-literal transcription that the tests compare the compiled kernel
+(:mod:`lienewton.dynamics.fast`) against, in tests/test_dynamics_identities.py.
 
 This follows section III-B (eqs. 21–25) and section IV-A (eqs. 53–60) as
-printed, with the corrections of ERRATA.md, generalised from a serial chain
+printed, with its misprints corrected where marked, generalised from a serial chain
 to a tree (a frame's parent is ``model.parent[k]``; the backward pass sums
 over children).  Derivatives are taken with respect to x = (q, q̇, q̈) by
 forward-mode recursions: a tangent (first order) or a pair of tangents
 (second order) is pushed through the same recursion.  Because the B-spline
 q(t, P) is linear in the control points, the ∂²q/∂p² terms of eqs. 57–59
-vanish (ERRATA.md, notes) and are left out.
+vanish and are left out.
 
-It is written for clarity, batched over samples T and directions D, and is
-the oracle the fast path (:mod:`dynamics.fast`) is tested against.  Its cost
-is O(n · D²) per sample for the tensor; use the fast path in solvers.
+It is written for clarity, batched over samples T and directions D.  Its cost
+is O(n · D²) per sample for the tensor; solvers use the fast path.
 
 Shapes: q, qd, qdd are (T, n); twists and wrenches are (T, ..., 6); X_k is
 Ad_{f_{λ(k),k}^{-1}}, (T, 6, 6), taking a twist from frame λ(k) to frame k.
@@ -23,8 +26,8 @@ import functools
 
 import numpy as np
 
-from dynamics.lie import Ad, bracket, coadjoint, exp_se3, inv_se3
-from models.model import Model
+from lienewton.dynamics.lie import Ad, bracket, coadjoint, exp_se3, inv_se3
+from lienewton.models.model import Model
 
 
 def _mv(X: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -35,11 +38,6 @@ def _mv(X: np.ndarray, y: np.ndarray) -> np.ndarray:
 def _mtv(X: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Xᵀ (T, 6, 6) applied to y (T, ..., 6)."""
     return np.einsum("tji,t...j->t...i", X, y)
-
-
-def _expand(a: np.ndarray, like: np.ndarray) -> np.ndarray:
-    """Broadcast per-sample/direction scalars (T, ...) against (T, ..., 6)."""
-    return a.reshape(a.shape + (1,) * (like.ndim - a.ndim))
 
 
 def joint_transforms(model: Model, q: np.ndarray) -> np.ndarray:
@@ -73,7 +71,8 @@ def _forward(model: Model, X, qd, qdd):
 
 
 def _backward(model: Model, X, V, A):
-    """Eq. 24 (corrected, ERRATA.md): wrenches F, (T, n, 6)."""
+    """Eq. 24 (corrected from the print to the form below, f = J a − ad*_v J v): wrenches F,
+    (T, n, 6)."""
     n = model.n
     F = np.zeros_like(V)
     Jm = model.inertia
@@ -216,14 +215,14 @@ def inverse_dynamics_hessian(model: Model, q, qd, qdd) -> np.ndarray:
         sa, sb = qa[..., k, None], qb[..., k, None]
         XdVp, XdAp = _mv(Xk, dVp), _mv(Xk, dAp)
         adS = functools.partial(bracket, S[k])
-        # eq. 57 (ERRATA.md: Ad_{f_{k-1,k}^{-1}}), ∂²q = 0
+        # eq. 57 (corrected to Ad_{f_{k-1,k}^{-1}}), ∂²q = 0
         ddV[:, :, :, k] = (
             _mv(Xk, ddVp)
             - adS(XdVp)[:, None, :] * sa
             - adS(XdVp)[:, :, None] * sb
             + adS(adS(_mv(Xk, Vp)))[:, None, None] * sa * sb
         )
-        # eq. 58 (ERRATA.md: S_k ∂²q̈ = 0), ∂²q = ∂²q̇ = 0
+        # eq. 58 (corrected: S_k ∂²q̈ = 0), ∂²q = ∂²q̇ = 0
         ddA[:, :, :, k] = (
             _mv(Xk, ddAp)
             - adS(XdAp)[:, None, :] * sa

@@ -1,3 +1,5 @@
-"""Command-line harness: the ``lienewton`` console script and ``python -m harness``."""
+"""Command-line harness: the ``lienewton`` console script and ``python -m lienewton``."""
 
-__version__ = "0.1.0"
+from lienewton import __version__
+
+__all__ = ["__version__"]

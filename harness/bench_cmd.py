@@ -1,10 +1,10 @@
 """The `lienewton bench` command (registered with harness.cli.command).
 
 ``lienewton bench [--quick] [--out DIR] [--force] [--section NAME ...]`` measures our
-solvers and derivative core against their peers (:mod:`harness.bench`) and writes a
+solvers and derivative core against their peers (:mod:`lienewton.harness.bench`) and writes a
 folder (default ``reports/bench``):
 
-* ``bench.csv``: one row per measurement (:data:`harness.bench.COLUMNS`): medians in
+* ``bench.csv``: one row per measurement (:data:`lienewton.harness.bench_rows.COLUMNS`): medians in
   seconds, ratios ours/peer with their baseline, the issue's target and whether it is met;
 * ``summary.md``: one table per comparison, naming the machine (nproc, CPU model and
   the library versions);
@@ -22,11 +22,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from pathlib import Path
 
-from harness import bench as benches
-from harness.cli import arg, command
+from lienewton.harness import bench as benches
+from lienewton.harness import bench_rows
+from lienewton.harness.cli_common import arg, command
 
 DEFAULT_OUT = Path("reports") / "bench"
 
@@ -38,6 +40,7 @@ SECTION_TITLES = {
     "scaling_bodies": "Evaluation time against the number of bodies (serial chain)",
     "memory": "Peak resident memory",
     "threads": "Kernels on one thread and on every core, idle and under load",
+    "peers": "Crocoddyl FDDP and Drake DirectCollocation + IPOPT at equal accuracy",
 }
 
 
@@ -60,7 +63,7 @@ def _met(row) -> str:
 
 
 def summary_markdown(bench: benches.Bench, settings, info: dict, quick: bool, wall: float) -> str:
-    from harness.reports import markdown_table
+    from lienewton.harness.reports import markdown_table
 
     out = [
         "# lienewton bench",
@@ -69,7 +72,8 @@ def summary_markdown(bench: benches.Bench, settings, info: dict, quick: bool, wa
         "one process (`lienewton bench" + (" --quick" if quick else "") + "`).  Our code ran "
         "on one thread, as the peers, except in the threads section.  A ratio marked ≥ is "
         "a lower bound: the slower side ended at its time budget before converging; ≤ an "
-        "upper bound: the baseline did.",
+        "upper bound: the baseline did.  The `end_to_end cold` rows are one fresh process "
+        "each, with empty caches (harness/bench_casadi.py).",
         "",
         "Machine: " + ", ".join(f"{k} {v}" for k, v in info.items()),
         "",
@@ -105,7 +109,8 @@ def summary_markdown(bench: benches.Bench, settings, info: dict, quick: bool, wa
 
 
 def _plot(path: Path, title: str, xlabel: str, series: dict[str, tuple[list, list]]):
-    from harness.reports import _figure, _save_png
+    from lienewton.harness.report_plots import _figure
+    from lienewton.harness.reports import _save_png
 
     fig = _figure(figsize=(6, 4))
     ax = fig.add_subplot()
@@ -154,13 +159,13 @@ def write_report(folder: Path, bench: benches.Bench, settings, quick: bool, wall
 
     import pandas as pd
 
-    from harness.reports import _write_frame, atomic_write, atomic_write_text
+    from lienewton.harness.reports import _write_frame, atomic_write, atomic_write_text
 
     folder.mkdir(parents=True, exist_ok=True)
-    frame = pd.DataFrame([dataclasses.asdict(r) for r in bench.rows], columns=benches.COLUMNS)
+    frame = pd.DataFrame([dataclasses.asdict(r) for r in bench.rows], columns=bench_rows.COLUMNS)
     atomic_write(folder / "bench.csv", lambda tmp: _write_frame(tmp, frame))
     write_plots(folder, bench)
-    text = summary_markdown(bench, settings, benches.machine(), quick, wall)
+    text = summary_markdown(bench, settings, bench_rows.machine(), quick, wall)
     return atomic_write_text(folder / "summary.md", text)
 
 
@@ -176,14 +181,23 @@ def write_report(folder: Path, bench: benches.Bench, settings, quick: bool, wall
         choices=benches.SECTIONS,
         help="run only this section (repeatable; default all)",
     ),
+    arg(
+        "--peer-python",
+        type=Path,
+        default=None,
+        help="the Python that has crocoddyl and drake (default $LIENEWTON_PEER_PYTHON; "
+        "without one the peers' rows say 'not installed')",
+    ),
 )
 def _bench(args: argparse.Namespace) -> int:
-    from harness.reports import check_report_folder
+    from lienewton.harness.reports import check_report_folder
 
     folder: Path = args.out
     check_report_folder(folder, args.force)
     settings = benches.QUICK if args.quick else benches.FULL
     sections = tuple(args.section) if args.section else benches.SECTIONS
+    if args.peer_python is not None:
+        os.environ["LIENEWTON_PEER_PYTHON"] = str(args.peer_python)
     t0 = time.perf_counter()
     bench = benches.run(settings, sections, progress=lambda m: print(m, flush=True))
     wall = time.perf_counter() - t0

@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.cli import UsageError, arg, command
+from lienewton.harness.cli_common import UsageError, arg, command
 
 DEFAULT_DIR = Path(".benchmarks")
 # benchmarks of our own code; any other (a peer, a finite-difference foil) is not ours

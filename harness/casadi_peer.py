@@ -3,7 +3,7 @@
 Everything but the dynamics' implementation is shared with our objective: the clamped
 B-spline basis and its fixed end control points (``obj.template``), the Gauss–Legendre
 nodes and weights, the cost weights and the control-point bounds.  The dynamics are the
-recursive inverse dynamics of :mod:`dynamics.reference` (eqs. 21–25, body frames)
+recursive inverse dynamics of :mod:`lienewton.dynamics.reference` (eqs. 21–25, body frames)
 written once more with SX symbols, so CasADi's virtual machine evaluates them and its
 automatic differentiation gives IPOPT the gradient and the exact Hessian of the
 Lagrangian.
@@ -15,11 +15,20 @@ is how h(y, w) = 0 holds: our objective solves it by Newton's method at every no
 CasADi, whose SX graphs cannot hold an inner Newton loop, takes the dependent joints w_s
 of every node as extra NLP variables with h(y_s, w_s) = 0 as equality constraints; at a
 feasible point the two problems have the same cost.  The closure rows are the ones
-:class:`dynamics.loops.LoopClosure` selected.
+:class:`lienewton.dynamics.loops.LoopClosure` selected.
 
 Two forms of the same NLP (:func:`build_nlp`): one expanded SX graph over all nodes, for
 CasADi's virtual machine, and the per-node SX function mapped over the nodes, whose
 generated C code stays small enough to compile (used with ``codegen``).
+
+With generated code, :func:`compile_library` writes the C of every function IPOPT calls
+(``generate_dependencies``) and compiles it into a shared library; :func:`solve` loads
+such a library when it exists, which is the warm set-up, and compiles it first when not.
+
+IPOPT solves the same problem as ours, bounds included: its default
+``bound_relax_factor`` (1e-8) widens every bound, which on the closed chain (5 of its 15
+control points at a bound) gave a J 2.7e-8 below ours, relative, at every ``tol``; with 0
+its J meets ours to 5e-13 at ``tol`` 1e-10.
 
 Only what the bench needs is supported: quadratic costs (no soft torque limits or soft
 ranges) and fixed end control points (no terminal penalty).
@@ -27,16 +36,26 @@ ranges) and fixed end control points (no terminal penalty).
 
 from __future__ import annotations
 
+import contextlib
+import subprocess
+import tempfile
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse
 
-from models.errors import ProblemError
+from lienewton.models.errors import ProblemError
 
-# IPOPT's tolerance: tight enough that its cost agrees with ours to far below 1e-6.
-IPOPT_TOL = 1e-10
+# IPOPT's default tolerance here: the loosest decade (1e-2 … 1e-10) at which its J is within
+# 0.5e-8 of the common optimum J*, relative, on both bench problems, so that its J and ours
+# agree to 1e-8.  Measured (bounds not relaxed; J* from both sides at 1e-10): two_link
+# 1.4e-11 at 1e-4, 9e-16 at 1e-5 and below; closed_chain 4.9e-7 at 1e-4, 1.0e-7 at 1e-5,
+# 4.9e-9 at 1e-6, 4.9e-10 at 1e-7.
+IPOPT_TOL = 1e-6
+C_FLAGS = ("-O1", "-shared", "-fPIC")  # -O1: the closed chain's code compiles in ~40 s
+LIBRARY = "peer_nlp"  # the generated C file's and the library's stem
 
 
 def _casadi():
@@ -124,7 +143,7 @@ def inverse_dynamics_sx(ca, model, q, qd, qdd, tau_ext=None):
 
 
 def _loop_rows_sx(ca, loop, q):
-    """h(q) (r,) SX: the selected closure rows of :class:`dynamics.loops.LoopClosure`."""
+    """h(q) (r,) SX: the selected closure rows of :class:`lienewton.dynamics.loops.LoopClosure`."""
     model = loop.model
     n = model.n
     frames = [None] * n
@@ -192,8 +211,9 @@ class PeerRun:
     """One CasADi + IPOPT solve.
 
     Attributes:
-        setup_s: building the SX graph and the IPOPT solver (with code generation: the
-            C compile too), s.
+        setup_s: building the SX graph and the IPOPT solver; with code generation,
+            loading the compiled library, and generating and compiling it first when
+            it did not exist (then ``compiled`` is True), s.
         solve_s: the solver call, s.
         iterations: IPOPT's iteration count.
         cost: J at IPOPT's solution.
@@ -201,6 +221,8 @@ class PeerRun:
         success: IPOPT's own success flag.
         x: (N,) the free control points found.
         n_variables, n_constraints: the NLP's sizes.
+        tol: IPOPT's ``tol``.
+        compiled: whether the set-up generated and compiled C code.
         evaluate: ``evaluate()`` performs one gradient-plus-Hessian evaluation at the
             solution (∇f, the constraint Jacobian and the Hessian of the Lagrangian: what
             IPOPT evaluates per iteration); the bench times it against ours.
@@ -215,6 +237,8 @@ class PeerRun:
     x: np.ndarray
     n_variables: int
     n_constraints: int
+    tol: float = IPOPT_TOL
+    compiled: bool = False
     solver: object = field(default=None, repr=False)
     args: dict = field(default_factory=dict, repr=False)
     evaluate: object = field(default=None, repr=False)
@@ -241,10 +265,7 @@ def build_nlp(obj, mapped: bool = False):
     expanded graph took 495 s to compile at -O0, its mapped form 38 s at -O1; measured).
     """
     ca = _casadi()
-    if not obj.cost.quadratic or obj.terminal is not None:
-        raise ProblemError("the CasADi peer supports quadratic costs with fixed end poses only")
-    if getattr(obj.stage, "ranged", np.zeros(0)).size:
-        raise ProblemError("the CasADi peer does not support soft ranges")
+    lbx, ubx, start, ng = nlp_data(obj)
     d, m = obj.d, obj.spline.n_ctrl
     lo, hi = obj.n_fixed_start, m - obj.n_fixed_end
     sym = ca.MX if mapped else ca.SX
@@ -257,12 +278,8 @@ def build_nlp(obj, mapped: bool = False):
     weights = obj.cost.weights
     closed = hasattr(obj.stage, "loop")
     sample = _closed_sample(ca, obj) if closed else _tree_sample(ca, obj)
-    nw, start = 0, obj.x0.copy()
     if closed:
         dep = obj.loop.dependent
-        nw = Ns * dep.size
-        # the dependent joints at every node, as closed by our continuation at x0
-        start = np.concatenate([obj.x0, obj.joint_states(obj.x0, t)[0][:, dep].ravel()])
     if mapped:
         W = sym.sym("W", dep.size, Ns) if closed else None
         ZT = [z.T for z in Z]  # (d, Ns)
@@ -286,32 +303,81 @@ def build_nlp(obj, mapped: bool = False):
         v = ca.vertcat(x, *ws_all)
         g = ca.vertcat(*gs) if gs else ca.SX.zeros(0)
     nlp = {"x": v, "f": J, "g": g}
+    assert int(g.numel()) == ng
+    return nlp, lbx, ubx, start, ng
+
+
+def nlp_data(obj):
+    """The NLP's bounds lbx, ubx, its start (each (N + Ns·r_w,)) and its number of
+    constraints, without its graph: what a solver loaded from a compiled library needs."""
+    if not obj.cost.quadratic or obj.terminal is not None:
+        raise ProblemError("the CasADi peer supports quadratic costs with fixed end poses only")
+    if getattr(obj.stage, "ranged", np.zeros(0)).size:
+        raise ProblemError("the CasADi peer does not support soft ranges")
+    nw, ng, start = 0, 0, obj.x0.copy()
+    if hasattr(obj.stage, "loop"):
+        t, dep = obj.quad.t, obj.loop.dependent
+        nw, ng = t.size * dep.size, t.size * len(obj.loop.rows)
+        # the dependent joints at every node, as closed by our continuation at x0
+        start = np.concatenate([obj.x0, obj.joint_states(obj.x0, t)[0][:, dep].ravel()])
     lbx = np.concatenate([obj.lower, np.full(nw, -np.inf)])
     ubx = np.concatenate([obj.upper, np.full(nw, np.inf)])
-    return nlp, lbx, ubx, start, int(g.numel())
+    return lbx, ubx, start, ng
 
 
-def solve(obj, codegen: bool = False) -> PeerRun:
-    """Build and solve the problem of ``obj`` with IPOPT; see :class:`PeerRun`.
-
-    With ``codegen`` the NLP's functions (of the mapped form, see :func:`build_nlp`) are
-    generated as C and compiled (CasADi's JIT through the system compiler, -O1) before
-    the solve; the compile counts as set-up.  Without it, the expanded SX graph runs in
-    CasADi's virtual machine.
-    """
-    ca = _casadi()
-    t0 = time.perf_counter()
-    nlp, lbx, ubx, start, ng = build_nlp(obj, mapped=codegen)
-    opts = {
-        "ipopt.tol": IPOPT_TOL,
+def ipopt_options(tol: float = IPOPT_TOL) -> dict:
+    """IPOPT's options: exact Hessian, ``tol``, bounds as given (module docstring)."""
+    return {
+        "ipopt.tol": tol,
+        "ipopt.bound_relax_factor": 0.0,
         "ipopt.print_level": 0,
         "print_time": False,
         "ipopt.max_iter": 1000,
         "ipopt.hessian_approximation": "exact",
     }
+
+
+def compile_library(obj, library: Path, tol: float = IPOPT_TOL) -> Path:
+    """Generate the C code of every function IPOPT calls on the mapped form of ``obj``'s NLP
+    and compile it into ``library`` (a ``.so`` path, its folder created); returns it."""
+    ca = _casadi()
+    library = Path(library)
+    library.parent.mkdir(parents=True, exist_ok=True)
+    nlp = build_nlp(obj, mapped=True)[0]
+    solver = ca.nlpsol("peer", "ipopt", nlp, ipopt_options(tol))
+    source = library.with_suffix(".c")
+    with contextlib.chdir(library.parent):  # CasADi takes a bare file name
+        solver.generate_dependencies(source.name)
+    cc = subprocess.run(["cc", *C_FLAGS, source.name, "-o", library.name], cwd=library.parent,
+                        capture_output=True, text=True, check=False)  # fmt: skip
+    if cc.returncode != 0:
+        raise ProblemError(f"compiling {source} failed: {cc.stderr[-300:]}")
+    return library
+
+
+def solve(obj, codegen: bool = False, tol: float = IPOPT_TOL, library=None) -> PeerRun:
+    """Build and solve the problem of ``obj`` with IPOPT at ``tol``; see :class:`PeerRun`.
+
+    Without ``codegen`` the expanded SX graph runs in CasADi's virtual machine.  With it,
+    the solver is loaded from the compiled ``library`` (a ``.so`` path) when that exists,
+    and otherwise :func:`compile_library` writes it first (into a temporary folder when
+    ``library`` is None); either counts as set-up.
+    """
+    ca = _casadi()
+    t0 = time.perf_counter()
+    opts = ipopt_options(tol)
+    compiled = False
     if codegen:
-        opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}})
-    solver = ca.nlpsol("peer", "ipopt", nlp, opts)
+        with tempfile.TemporaryDirectory() as tmp:  # dlopen keeps a deleted library alive
+            lib = Path(library) if library is not None else Path(tmp) / f"{LIBRARY}.so"
+            if not lib.exists():
+                compile_library(obj, lib, tol)
+                compiled = True
+            solver = ca.nlpsol("peer", "ipopt", str(lib), opts)
+        lbx, ubx, start, ng = nlp_data(obj)
+    else:
+        nlp, lbx, ubx, start, ng = build_nlp(obj)
+        solver = ca.nlpsol("peer", "ipopt", nlp, opts)
     setup = time.perf_counter() - t0
     t0 = time.perf_counter()
     args = dict(x0=start, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
@@ -341,6 +407,8 @@ def solve(obj, codegen: bool = False) -> PeerRun:
         x=xs[: obj.n],
         n_variables=int(xs.size),
         n_constraints=ng,
+        tol=tol,
+        compiled=compiled,
         solver=solver,
         args=args,
         evaluate=evaluate,

@@ -1,18 +1,20 @@
-"""The ``lienewton`` command line.
+"""The ``lienewton`` command line: the parser, the entry point :func:`main`, and the
+``problems``, ``solve``, ``compare`` and ``validate`` commands.
 
-Each subcommand is one function decorated with :func:`command`; the
-decorator registers its name, help text and arguments, and the function
-receives the parsed :class:`argparse.Namespace` and returns an exit code::
+Each subcommand is one function decorated with
+:func:`lienewton.harness.cli_common.command`; the decorator registers its name, help text
+and arguments, and the function receives the parsed :class:`argparse.Namespace` and returns
+an exit code::
 
     @command("solve", "solve one problem", arg("problem", help="problem file"))
     def _solve(args: argparse.Namespace) -> int:
         ...
         return 0
 
-Errors derived from :class:`models.errors.LieNewtonError` are user
+Errors derived from :class:`lienewton.models.errors.LieNewtonError` are user
 mistakes: they are printed as one line ``lienewton: error: <message>`` on
 stderr with exit code 2.  With ``--debug`` they are re-raised instead, with
-the full traceback.  :class:`solvers.SolverError` (bad solver arguments) is
+the full traceback.  :class:`lienewton.solvers.SolverError` (bad solver arguments) is
 treated the same way.
 
 Exit codes: 0 success, 1 a solve (or refinement) that ended without converging (its
@@ -26,63 +28,28 @@ import contextlib
 import json
 import math
 import sys
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-import models
-import solvers
-from harness import __version__, report
-from models import problem as problems
-from models.errors import LieNewtonError
-from solvers.errors import SolverError
+from lienewton import models, solvers
+from lienewton.dynamics.build import build
+from lienewton.harness import __version__, output
+from lienewton.harness.cli_common import (
+    COMMANDS,
+    ERROR_EXIT,
+    NOT_CONVERGED_EXIT,
+    PROG,
+    UsageError,
+    arg,
+    command,
+)
+from lienewton.models import problem as problems
+from lienewton.models.errors import LieNewtonError
+from lienewton.solvers.errors import SolverError
 
-PROG = "lienewton"
-ERROR_EXIT = 2
-NOT_CONVERGED_EXIT = 1
 COMPARE_MAX_TIME = 60.0  # s per run, so that the finite-difference methods cannot run forever
-
-
-class UsageError(LieNewtonError):
-    """A command-line option has an invalid value (unknown solver, negative time, ...)."""
-
-
-Handler = Callable[[argparse.Namespace], int]
-
-
-@dataclass(frozen=True)
-class _Arg:
-    flags: tuple[str, ...]
-    kwargs: dict[str, Any]
-
-
-def arg(*flags: str, **kwargs: Any) -> _Arg:
-    """One ``add_argument`` call for :func:`command`, e.g. ``arg("--out", type=Path)``."""
-    return _Arg(flags, kwargs)
-
-
-@dataclass(frozen=True)
-class _Command:
-    name: str
-    help: str
-    args: tuple[_Arg, ...]
-    handler: Handler
-
-
-_COMMANDS: list[_Command] = []
-
-
-def command(name: str, help: str, *args: _Arg) -> Callable[[Handler], Handler]:
-    """Register ``fn`` as subcommand ``name``; ``args`` are its arguments."""
-
-    def register(fn: Handler) -> Handler:
-        _COMMANDS.append(_Command(name, help, args, fn))
-        return fn
-
-    return register
 
 
 # --------------------------------------------------------------------------- commands
@@ -107,7 +74,7 @@ def _load(args: argparse.Namespace):
         changes["control_points"] = args.control_points
     if args.degree is not None:
         changes["degree"] = args.degree
-    return problems.build(problem.replace(**changes) if changes else problem)
+    return build(problem.replace(**changes) if changes else problem)
 
 
 def _check_solvers(names: Sequence[str]) -> list[str]:
@@ -162,7 +129,7 @@ def _problems(args: argparse.Namespace) -> int:
     print(f"{len(paths)} bundled problem(s) in {models.bundled.bundled_dir()}:")
     headers = ("Problem", "Model", "Kind", "Independent joints", "Control points", "Degree",
                "t_f (s)")  # fmt: skip
-    print(report.format_table(headers, rows, "<<<>>>>"))
+    print(output.format_table(headers, rows, "<<<>>>>"))
     return 0
 
 
@@ -199,20 +166,20 @@ def _solve(args: argparse.Namespace) -> int:
         max_iter = args.max_iter
         if max_iter is None:
             max_iter = solvers.default_max_iter(solver, obj.n)
-        record = report.solve_record(
+        record = output.solve_record(
             obj, solver, result, tol=args.tol, max_iter=max_iter, max_time=args.max_time
         )
         if refined is not None:  # schema stays lienewton.solve/1: one added key
             record["refinement"] = refined.to_json()
-        print(report.dumps(record))
+        print(output.dumps(record))
     else:
-        print(report.format_result(obj.problem.name, solver, result, tol=args.tol))
+        print(output.format_result(obj.problem.name, solver, result, tol=args.tol))
         if refined is not None:
             print("\n".join(refined.lines()))
     # the hardware's ranges are soft limits in the cost, so an optimum may still leave
     # them: say so, by actuator and time (on stderr with --json, which keeps stdout clean)
     if np.all(np.isfinite(result.x)) and getattr(obj.model, "actuators", ()):
-        from harness import validate as validation
+        from lienewton.harness import validate as validation
 
         out = sys.stderr if args.json else sys.stdout
         for clamp in validation.plan_limits(obj, result.x):
@@ -224,7 +191,7 @@ def _solve(args: argparse.Namespace) -> int:
 
 
 def _check_refine(rtol: float) -> None:
-    from harness import refine
+    from lienewton.harness import refine
 
     if not (math.isfinite(rtol) and refine.MIN_RTOL <= rtol < 1):
         raise UsageError(f"--refine: got {rtol!r}, expected a relative change RTOL in "
@@ -232,8 +199,8 @@ def _check_refine(rtol: float) -> None:
 
 
 def _refine(obj, solver: str, args: argparse.Namespace):
-    """``solve --refine RTOL``: :func:`harness.refine.refine` from the loaded objective."""
-    from harness import refine
+    """``solve --refine RTOL``: :func:`lienewton.harness.refine.refine` from the objective."""
+    from lienewton.harness import refine
 
     return refine.refine(obj, rtol=args.refine, method=solver, tol=args.tol, max_time=args.max_time,
                          max_iter=args.max_iter)  # fmt: skip
@@ -257,8 +224,8 @@ def _compare(args: argparse.Namespace) -> int:
     _check_limits(args)
     obj = _load(args)
     runs = []
-    # one tick per run on stderr (report.progress_bar: shown on a terminal or with --progress)
-    with report.progress_bar(len(names), enabled=True if args.progress else None) as bar:
+    # one tick per run on stderr (output.progress_bar: shown on a terminal or with --progress)
+    with output.progress_bar(len(names), enabled=True if args.progress else None) as bar:
         for name in names:
             bar.set_description_str(f"{obj.problem.name}/{name}")
             runs.append((name, _run(obj, name, args)))
@@ -268,7 +235,7 @@ def _compare(args: argparse.Namespace) -> int:
         f"{p.name}: {len(obj.joint_names)} joints, {obj.spline.n_ctrl} control points, "
         f"degree {obj.spline.degree}, {obj.n} free parameters; tol {args.tol:g}"
     )
-    print(report.format_comparison(runs))
+    print(output.format_comparison(runs))
     return 0
 
 
@@ -293,7 +260,7 @@ def _compare(args: argparse.Namespace) -> int:
 )  # fmt: skip
 def _validate(args: argparse.Namespace) -> int:
     """Exit 0 on a PASS verdict, 1 on FAIL (NOT_CONVERGED_EXIT), 2 on a user error."""
-    from harness import validate as validation
+    from lienewton.harness import validate as validation
 
     if not args.timestep > 0:
         raise UsageError(f"--timestep: got {args.timestep}, expected a positive time in s")
@@ -320,9 +287,9 @@ def _validate(args: argparse.Namespace) -> int:
         if target.suffix == ".json":
             obj, x = _plan_from_json(target)
         else:
-            obj = problems.build(problems.load_problem(args.target))
+            obj = build(problems.load_problem(args.target))
             result = solvers.minimize(obj, method="newton")
-            print(report.format_result(obj.problem.name, "newton", result, tol=1e-2))
+            print(output.format_result(obj.problem.name, "newton", result, tol=1e-2))
             if not result.success:
                 raise UsageError(
                     f"{obj.problem.name}: newton did not converge; nothing to validate"
@@ -350,7 +317,7 @@ def _plan_from_json(path: Path):
     problem = problems.load_problem(record["problem_file"])
     C = np.asarray(record["control_points"], dtype=float).T  # (m, d)
     problem = problem.replace(control_points=C.shape[0], degree=int(record["degree"]))
-    obj = problems.build(problem)
+    obj = build(problem)
     if C.shape != (obj.spline.n_ctrl, obj.d):
         raise UsageError(f"{path}: control_points has shape {C.T.shape}, expected "
                          f"({obj.d}, {obj.spline.n_ctrl})")  # fmt: skip
@@ -359,8 +326,10 @@ def _plan_from_json(path: Path):
     return obj, C[obj.n_fixed_start : C.shape[0] - obj.n_fixed_end].ravel()
 
 
-# Commands that live in their own modules register themselves on import.
-from harness import bench_cmd, bench_history, info_cmd, paper_cmd, report_cmd, sweep_cmd, sweep_report_cmd  # noqa: E402, F401, I001, E501
+# Commands that live in their own modules register themselves on import, after this
+# module's own (so ``--help`` lists problems, solve, compare, validate first).  They import
+# cli_common, never this module.
+from lienewton.harness import bench_cmd, bench_history, info_cmd, paper_cmd, report_cmd, sweep_cmd, sweep_report_cmd  # noqa: E402, F401, I001, E501
 
 # --------------------------------------------------------------------------- entry point
 
@@ -385,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="re-raise errors with a full traceback",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for cmd in _COMMANDS:
+    for cmd in COMMANDS:
         p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help, parents=[common])
         for a in cmd.args:
             p.add_argument(*a.flags, **a.kwargs)
@@ -413,9 +382,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code if isinstance(code, int) else (0 if code is None else ERROR_EXIT)
     try:
         if args.command in KERNEL_COMMANDS:
-            from dynamics import compiled
+            from lienewton.dynamics import warmup
 
-            compiled.warm_up()
+            warmup.warm_up()
         return int(args.handler(args))
     except (LieNewtonError, SolverError) as exc:
         if args.debug:

@@ -1,4 +1,4 @@
-"""The `lienewton info` command (registered with harness.cli.command).
+"""The `lienewton info` command (registered with ``cli_common.command``).
 
 ``lienewton info`` lists the bundled models, one line each. ``lienewton info MODEL`` (an
 MJCF ``.xml`` or a ``.urdf`` file, or a bundled model name) describes one model and says
@@ -11,7 +11,7 @@ whether lienewton can plan motions for it:
 * the degrees of freedom as MuJoCo sees them: nv minus the rank of the equality rows of the
   constraint Jacobian at qpos0 (:func:`mujoco_dof`);
 * what the plan leaves out (``Model.ignored``, when the loader accepts the model);
-* every unsupported element with the reason and a fix (``models.mjcf.diagnose``);
+* every unsupported element with the reason and a fix (``lienewton.models.mjcf.diagnose``);
 * a last line ``usable`` or ``not usable: N unsupported elements``.
 
 Exit codes: 0 usable (or the bundled list), 2 not usable, or a missing / unparsable file
@@ -33,11 +33,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-import models
-from harness import report
-from harness.cli import ERROR_EXIT, UsageError, arg, command
-from models import problem as problems
-from models.errors import ModelError
+from lienewton import models
+from lienewton.harness import output
+from lienewton.harness.cli_common import ERROR_EXIT, UsageError, arg, command
+from lienewton.models import problem as problems
+from lienewton.models.errors import ModelError
 
 INFO_SCHEMA = "lienewton.info/1"
 CONTACTS_LINE = "contacts: off in the plan and the replay (lienewton plans contact-free motions)"
@@ -48,7 +48,9 @@ _OBJ = mujoco.mjtObj
 
 @dataclass
 class Finding:
-    """One unsupported element, as ``models.mjcf.diagnose`` reports it (used for its fallback).
+    """One unsupported element, as ``lienewton.models.mjcf.diagnose`` reports it.
+
+    Used for its fallback.
 
     Attributes:
         element: the element, e.g. ``<joint> 'ball'``.
@@ -346,13 +348,13 @@ def _with_ignore(fn, path: str, ignore: Sequence[str]):
 
 
 def diagnose(path: str, ignore: Sequence[str]) -> list[Finding]:
-    """Every unsupported element: ``models.mjcf.diagnose`` when it exists.
+    """Every unsupported element: ``lienewton.models.mjcf.diagnose`` when it exists.
 
-    Without it (an older ``models.mjcf``), the loader's first refusal is the one finding:
+    Without it (an older ``lienewton.models.mjcf``), the loader's first refusal is the one finding:
     a ModelError from ``load_mjcf`` becomes Finding(element, reason), split at the message's
     last ": " after the file name.
     """
-    from models import mjcf
+    from lienewton.models import mjcf
 
     fn = getattr(mjcf, "diagnose", None)
     if fn is not None:
@@ -376,14 +378,14 @@ def _finding_from_error(message: str, path: str) -> Finding:
 def compile_raw(path: str) -> mujoco.MjModel:
     """The compiled MuJoCo model of ``path``, with nothing left out (no ``ignore``).
 
-    ``models.mjcf.compile_source`` when it exists, so that a URDF whose meshes are missing
+    ``lienewton.models.mjcf.compile_source`` when it exists, so that a URDF whose meshes are missing
     compiles as the loader compiles it; otherwise ``mujoco.MjModel.from_xml_path``. Either
     way the facts come from MuJoCo, not from lienewton's loader, which may refuse the model.
 
     Raises:
         ModelError: MuJoCo cannot parse or compile the file.
     """
-    from models import mjcf
+    from lienewton.models import mjcf
 
     compile_source = getattr(mjcf, "compile_source", None)
     if compile_source is not None:
@@ -442,7 +444,7 @@ def info_lines(info: ModelInfo) -> list[str]:
     if info.joints:
         rows = [(j["name"], j["type"], j["range"], _g(j["armature"]), _g(j["damping"]),
                  _g(j["frictionloss"])) for j in info.joints]  # fmt: skip
-        out += _indent(report.format_table(
+        out += _indent(output.format_table(
             ("name", "type", "range", "armature", "damping", "frictionloss"), rows, "<<<>>>"
         ))  # fmt: skip
     out += ["", f"actuators ({len(info.actuators)}):"]
@@ -450,7 +452,7 @@ def info_lines(info: ModelInfo) -> list[str]:
         rows = [(a["name"], a["type"], a["transmission"], _g(a["gain"]),
                  "(" + ", ".join(_g(b) for b in a["bias"]) + ")", a["ctrlrange"], a["forcerange"])
                 for a in info.actuators]  # fmt: skip
-        out += _indent(report.format_table(
+        out += _indent(output.format_table(
             ("name", "type", "transmission", "gain", "bias", "ctrlrange", "forcerange"), rows,
             "<<<><<<",
         ))  # fmt: skip
@@ -557,7 +559,7 @@ def _info(args: argparse.Namespace) -> int:
         return _bundled_list()
     info = describe(_resolve(args.model), ignore)
     if args.json:
-        print(report.dumps(info_record(info)))
+        print(output.dumps(info_record(info)))
     else:
         print("\n".join(info_lines(info)))
     return 0 if info.usable else ERROR_EXIT

@@ -2,32 +2,42 @@
 
 ``lienewton paper [--out DIR] [--force] [--quick] [--budget S] [--progress]`` runs the paper's
 three case studies (section VI: the two-link arm, the exactly actuated closed chain, the rower) with
-every solver in :data:`solvers.METHODS`, each run with a wall-clock budget, validates the
+every solver in :data:`lienewton.solvers.METHODS`, each run with a wall-clock budget, validates the
 best converged solution of each problem in MuJoCo, and writes a report folder
-(:mod:`harness.reports`, default ``reports/paper``) whose ``summary.md`` ends with a
+(:mod:`lienewton.harness.reports`, default ``reports/paper``) whose ``summary.md`` ends with a
 side-by-side comparison with the paper's iterations and times.
 
-Every run may take up to :data:`MAX_ITER` iterations (the rower's BFGS needs about 350); the
-wall-clock budget is the real cap. The finite-difference methods are the foil, not the
-subject: they get at most :data:`FD_BUDGET` seconds each, so the whole job stays near two
-minutes. A run that exhausts its budget shows ``budget_exhausted`` with its best J and the
-time it was reached. A problem that cannot be built is listed with the error, never with
-numbers. The closed chains are replayed with their loops as stiff equality constraints
-(:mod:`harness.validate`).
+Every run may take up to :data:`MAX_ITER` iterations; the wall-clock budget (30 s) is the
+real cap. The foils are not the subject and get less
+(:data:`lienewton.harness.report_cmd.FOIL_BUDGETS`): the finite-difference methods at most
+:data:`FD_BUDGET` = 10 s each (they converge within it on the two-link and the closed
+chain, and stop at it on the rower), steepest descent at most :data:`SD_BUDGET` = 5 s (it
+converges on none of the three: it stops at 1000 iterations or at that cap). A run that
+exhausts its budget shows ``budget_exhausted`` with its best J and the time it was
+reached. Newton and BFGS converge far inside their budget, so no cap changes them. A
+problem that cannot be built is listed with the error, never with numbers. The closed
+chains are replayed with their loops as stiff equality constraints
+(:mod:`lienewton.harness.validate`).
 
 After the runs, each problem's converged Newton optimum is refined toward the continuous
-optimum (:func:`harness.refine.refine`: knot spans halved, warm-started by exact knot
-insertion, until J changes by less than :data:`REFINE_RTOL`), within the per-run budget for
-each problem; ``summary.md`` (section "Refinement toward the continuous optimum") and stdout
-state the gap of the bundled resolution to the finest J and to the extrapolated estimate,
-with the refinement's status (``budget_exhausted`` when the budget ran out first).
+optimum (:func:`lienewton.harness.refine.refine`: knot spans halved, warm-started by exact
+knot insertion, until J changes by less than :data:`REFINE_RTOL`), within
+:data:`REFINE_BUDGET` = 5 s per problem; ``summary.md`` (section "Refinement toward the
+continuous optimum") and stdout state the gap of the bundled resolution to the finest J
+and to the extrapolated estimate, with the refinement's status (``budget_exhausted`` when
+the budget ran out first).
+
+Wall time, warm (numba's cache filled), on 2 cores shared with other jobs: the
+budget-limited parts bound most of it (3 × 10 s of rower foils, 5 s of rower steepest
+descent, 2 × 5 s of refinement: about 45 s). Measured: 60 s at load 2.1, against 74 s
+with the earlier caps (no steepest-descent cap, 10 s refinements) at load 2–4.
 
 ``--quick`` (for tests) runs only the paper's three methods (steepest descent, modified
 Newton, BFGS) with a 5 s budget each. ``--progress`` shows the stderr progress bar even when
 stderr is not a terminal.
 
-This is ``lienewton report`` (:func:`harness.report_cmd.run_report`, the one pipeline: solve,
-validate, write, print) on the paper's problems with every solver, plus
+This is ``lienewton report`` (:func:`lienewton.harness.report_cmd.run_report`, the one
+pipeline: solve, validate, write, print) on the paper's problems with every solver, plus
 :func:`paper_comparison`.
 
 Exit codes: 0 when the job completed (unsupported problems included), 1 when a run or a
@@ -40,10 +50,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import solvers
-from harness import report_cmd
-from harness.cli import arg, command
-from harness.report_cmd import FD_BUDGET, FD_METHODS, MAX_ITER, QUICK_BUDGET, TOL  # noqa: F401
+from lienewton import solvers
+from lienewton.harness import report_cmd
+from lienewton.harness.cli_common import arg, command
+from lienewton.harness.report_cmd import (  # noqa: F401, E501
+    FD_BUDGET,
+    FD_METHODS,
+    MAX_ITER,
+    QUICK_BUDGET,
+    SD_BUDGET,
+    TOL,
+)
 
 PAPER_PROBLEMS = ("two_link", "closed_chain", "rower")
 DEFAULT_OUT = Path("reports") / "paper"
@@ -51,9 +68,10 @@ DEFAULT_BUDGET = report_cmd.DEFAULT_BUDGET  # s per run
 QUICK_SOLVERS = ("steepest_descent", "newton", "bfgs")
 REFINE_RTOL = 1e-4  # relative change of J between levels that ends a refinement
 # Wall-clock budget of each problem's refinement, s (all its levels): the two-link refines in
-# about 2 s; the closed chains stop at this budget with their estimate, so that the whole
-# job stays near its warm target (two 30 s budgets made the refinement cost about 60 s).
-REFINE_BUDGET = 10.0
+# 0.1–2 s; the closed chains stop at this budget with their estimate, so that the whole job
+# stays under its 90 s warm target (two 30 s budgets made the refinement cost about 60 s,
+# two 10 s budgets 20 s of a 74 s job).
+REFINE_BUDGET = 5.0
 
 # The paper's numbers, section VI and Table I: problem -> solver -> (iterations, time s, outcome).
 # "—" where the paper gives no figure. Its times are on a 392 MHz Pentium II.
@@ -85,7 +103,7 @@ PAPER_LABELS = {
 
 def paper_comparison(writer) -> str:
     """The summary section comparing our runs with the paper's (Markdown)."""
-    from harness import reports
+    from lienewton.harness import reports
 
     headers = ("Problem", "Algorithm", "Paper: iterations", "Paper: time (s)", "Paper: outcome",
                "Ours: iterations", "Ours: time (s)", "Ours: status", "Ours: J")  # fmt: skip
@@ -137,7 +155,7 @@ def refinement_section(writer, budget: float, rtol: float = REFINE_RTOL) -> tupl
         budget: wall-clock budget of each problem's refinement, s (all its levels).
         rtol: the refinement's stopping change.
     """
-    from harness import refine, reports
+    from lienewton.harness import refine, reports
 
     headers = ("Problem", "Bundled ctrl pts", "Bundled J", "Finest ctrl pts", "Finest J",
                "Estimate J*", "Gap to finest", "Gap to estimate", "Levels", "Time (s)",

@@ -13,12 +13,14 @@ each level starts at the previous J (up to the quadrature error, ~1e-8 relative:
 level has twice the nodes) and can only go down: the levels stay in one basin, unlike
 re-solving each size from the linear guess, which may find a different minimum per size.
 
-Why here (``harness``) and not in ``solvers`` or ``dynamics``: ``solvers`` stays generic
-(no splines, no problems); the spline algebra lives in ``dynamics.bspline``; rebuilding a
-problem at another resolution needs ``models.problem.build``, and running the levels needs
-``solvers.minimize`` -- the combination of the two is what ``harness`` does.
+Why here (``lienewton.harness``) and not in ``lienewton.solvers`` or
+``lienewton.dynamics``: ``lienewton.solvers`` stays generic
+(no splines, no problems); the spline algebra lives in ``lienewton.dynamics.bspline``; rebuilding a
+problem at another resolution needs ``lienewton.dynamics.build.build``, and running the levels needs
+``lienewton.solvers.minimize`` -- the combination of the two is what ``lienewton.harness`` does.
 
-Each level is ``models.problem.build(problem.replace(control_points=m', initial_guess={}))``
+Each level is
+``lienewton.dynamics.build.build(problem.replace(control_points=m', initial_guess={}))``
 (the guess is replaced by the warm start), so stage, cost, bounds, fixed end control points
 and terminal penalty are the problem's own.  That is the same problem only if the halved
 knot vector equals the uniform one the builder makes (checked to 1e-15 t_f) and the
@@ -56,10 +58,11 @@ from typing import Any
 
 import numpy as np
 
-import solvers
-from models import problem as problems
-from models.errors import ProblemError
-from solvers.result import Result
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.models import problem as problems
+from lienewton.models.errors import ProblemError
+from lienewton.solvers.result import Result
 
 REFINE_SCHEMA = "lienewton.refine/1"
 MIN_RTOL = 1e-8  # J's quadrature error is below 1e-8 relative (10 nodes per span)
@@ -117,7 +120,7 @@ class Refinement:
 
     Attributes:
         levels: one :class:`Level` per solve, coarsest first.
-        obj: the finest level's objective (``models.problem.build``).
+        obj: the finest level's objective (``lienewton.dynamics.build.build``).
         x: (N,) the finest level's free control points.
         fun: J of the finest level.
         result: the finest level's Result.
@@ -219,7 +222,7 @@ def halved_objective(obj, x: np.ndarray):
     """
     problem = obj.problem
     spline, Q = obj.spline.halve_spans(obj.control_points(x))
-    fine = problems.build(problem.replace(control_points=spline.n_ctrl, initial_guess={}))
+    fine = build(problem.replace(control_points=spline.n_ctrl, initial_guess={}))
     where = f"{problem.source or problem.name}: refinement to {spline.n_ctrl} control points"
     if fine.spline.knots.shape != spline.knots.shape or not np.allclose(
         fine.spline.knots, spline.knots, rtol=0, atol=KNOT_TOL * spline.t_f
@@ -262,11 +265,11 @@ def refine(
     """Solve a problem, then re-solve with the spans halved until J settles.
 
     Args:
-        problem_or_obj: a :class:`models.problem.Problem`, a bundled name or TOML path, or
-            an objective from :func:`models.problem.build` (it must carry ``.problem``).
+        problem_or_obj: a :class:`lienewton.models.problem.Problem`, a bundled name or TOML path, or
+            an objective from :func:`lienewton.dynamics.build.build` (it must carry ``.problem``).
         x0: (N,) start of level 0; None for the problem's initial guess.
         rtol: stop when |J_k − J_{k−1}| <= rtol |J_k|; at least :data:`MIN_RTOL`.
-        method: a :data:`solvers.METHODS` name, used at every level.
+        method: a :data:`lienewton.solvers.METHODS` name, used at every level.
         tol: the solver's stopping tolerance at every level (‖projected g‖₂).
         max_levels: most levels, the problem's own included (>= 1).
         max_control_points: most control points per joint of a level.
@@ -274,7 +277,7 @@ def refine(
         coarse: an already computed Result of level 0 at ``problem_or_obj`` (an objective),
             e.g. the Newton run of a report; level 0 is then not solved again.
         progress: called with each :class:`Level` as it completes, or None.
-        **minimize_kwargs: passed to :func:`solvers.minimize` (``max_iter``, ...).
+        **minimize_kwargs: passed to :func:`lienewton.solvers.minimize` (``max_iter``, ...).
     Returns:
         The :class:`Refinement`.
     Raises:
@@ -292,12 +295,12 @@ def refine(
         obj = problem_or_obj
         if getattr(obj, "problem", None) is None:
             raise ProblemError("refine: the objective has no .problem; expected one from "
-                               "models.problem.build")  # fmt: skip
+                               "lienewton.dynamics.build.build")  # fmt: skip
     else:
         problem = problem_or_obj
         if not isinstance(problem, problems.Problem):
             problem = problems.load_problem(problem)
-        obj = problems.build(problem)
+        obj = build(problem)
         if coarse is not None:
             raise ProblemError("refine: coarse: a Result needs the objective it was solved on")
 

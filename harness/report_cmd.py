@@ -3,7 +3,8 @@
 ``lienewton report PROBLEM... [--solvers A,B,...] [--out DIR] [--force] [--budget S] [--quick]
 [--progress]`` solves each problem (a bundled name or a TOML file) with each solver, each run
 with a wall-clock budget, validates the best converged solution of each problem in MuJoCo
-(:mod:`harness.validate`) and writes a report folder (:mod:`harness.reports`: ``summary.md``
+(:mod:`lienewton.harness.validate`) and writes a report folder
+(:mod:`lienewton.harness.reports`: ``summary.md``
 with the Table-I style tables and the validation figures and verdict, ``results.csv``,
 ``iterations.csv``, convergence / torque / snapshot plots, ``recording.rrd``). On stdout it
 prints, per problem, the same table as ``compare`` and the validation verdict, then the path
@@ -12,16 +13,18 @@ of ``summary.md``.
 Defaults: solvers :data:`DEFAULT_SOLVERS` (modified Newton and BFGS, the paper's two working
 methods; ``--solvers all`` runs every one), folder ``reports/<first problem's name>``, budget
 :data:`DEFAULT_BUDGET` s per run (:data:`QUICK_BUDGET` s with ``--quick``); the
-finite-difference methods get at most :data:`FD_BUDGET` s each. Every run may take up to
+foils get less (:data:`FOIL_BUDGETS`): the finite-difference methods at most
+:data:`FD_BUDGET` s each, steepest descent at most :data:`SD_BUDGET` s. Every run may take up to
 :data:`MAX_ITER` iterations; the budget is the real cap. A run that exhausts it shows
 ``budget_exhausted`` with its best J. A problem that cannot be loaded or built is listed
 with its error, never with numbers.
 
 Progress: a tqdm bar on stderr, one tick per solver run, labelled ``problem/solver``. It is
 shown when stderr is a terminal, and always with ``--progress`` (e.g. for a log file); stdout
-never carries it (:func:`harness.report.progress_bar`).
+never carries it (:func:`lienewton.harness.report.progress_bar`).
 
-``lienewton paper`` (:mod:`harness.paper_cmd`) is this pipeline on the paper's three problems
+``lienewton paper`` (:mod:`lienewton.harness.paper_cmd`) is this pipeline on the paper's
+three problems
 with every solver, plus its comparison section: both go through :func:`run_report`.
 
 Exit codes: 0 when every problem was solved by every solver (converged or not), 1 when a
@@ -40,11 +43,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import solvers
-from harness import report
-from harness.cli import UsageError, arg, command
-from models import problem as problems
-from models.errors import LieNewtonError, ProblemError
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.harness import output as report
+from lienewton.harness.cli_common import UsageError, arg, command
+from lienewton.models import problem as problems
+from lienewton.models.errors import LieNewtonError, ProblemError
 
 DEFAULT_SOLVERS = ("newton", "bfgs")
 REPORTS_DIR = Path("reports")
@@ -52,8 +56,16 @@ DEFAULT_BUDGET = 30.0  # s per run
 QUICK_BUDGET = 5.0
 TOL = 1e-2  # the paper's ‖g_k‖ < 10⁻²
 MAX_ITER = 1000  # per run; the budget decides first for the slow methods
-FD_BUDGET = 10.0  # s, cap per finite-difference run (fd_newton, fd_bfgs)
+# The foils' caps per run, s (the budget applies when it is lower).  They are budget-limited
+# by design and reported as such: the finite-difference runs converge on the two-link and the
+# closed chain well within FD_BUDGET (0.1–3.9 s measured) and stop at it on the rower; steepest
+# descent never converges on the bundled problems, and stops at MAX_ITER (the two-link in
+# 0.3 s, the closed chain in 3–5 s) or at SD_BUDGET (the rower: its 1000 iterations took
+# 8.5–17 s with the machine loaded).  Neither cap touches Newton or BFGS.
+FD_BUDGET = 10.0  # s, cap per finite-difference run (fd_newton, fd_newton_f, fd_bfgs)
 FD_METHODS = ("fd_newton", "fd_newton_f", "fd_bfgs")
+SD_BUDGET = 5.0  # s, cap per steepest-descent run
+FOIL_BUDGETS = {"steepest_descent": SD_BUDGET, **dict.fromkeys(FD_METHODS, FD_BUDGET)}
 
 
 def check_budget(budget: float | None, quick: bool) -> float:
@@ -105,20 +117,20 @@ def solve_problem(
     """Run every solver on one problem and add it to the report; False on a real failure.
 
     Args:
-        writer: the :class:`harness.reports.ReportWriter`.
+        writer: the :class:`lienewton.harness.reports.ReportWriter`.
         given: a bundled problem name or a TOML path, as on the command line.
         names: the solvers, in order.
-        budget: wall-clock budget per run, s (finite-difference runs: at most FD_BUDGET).
+        budget: wall-clock budget per run, s (the foils: at most FOIL_BUDGETS[solver]).
         debug: re-raise instead of recording failures (``--debug``).
         bar: a progress bar ticked once per solver run (skipped runs included), or None.
     """
-    from harness import validate as validation
+    from lienewton.harness import validate as validation
 
     tick = bar.update if bar is not None else (lambda n=1: None)
     problem = None
     try:
         problem = problems.load_problem(given)
-        obj = problems.build(problem)  # ModelError for a model lienewton cannot use
+        obj = build(problem)  # ModelError for a model lienewton cannot use
     except LieNewtonError as e:
         if debug:
             raise
@@ -131,7 +143,7 @@ def solve_problem(
         if bar is not None:
             bar.set_description_str(f"{name}/{solver}")
         try:
-            cap = min(budget, FD_BUDGET) if solver in FD_METHODS else budget
+            cap = min(budget, FOIL_BUDGETS.get(solver, budget))
             runs.append((solver, solvers.minimize(obj, method=solver, tol=TOL,
                                                   max_iter=MAX_ITER, max_time=cap)))  # fmt: skip
         except Exception as e:  # one broken run must not lose the others
@@ -156,7 +168,7 @@ def solve_problem(
 def verdict_line(p) -> str:
     """One stdout line: the validation verdict of a problem's shown solution.
 
-    ``harness.validate.Validation.lines()`` ends with its verdict line when the Validation
+    ``lienewton.harness.validate.Validation.lines()`` ends with its verdict line when the Validation
     has a ``verdict``; an older Validation without one is said to have none.
     """
     shown = p.shown()
@@ -205,11 +217,11 @@ def run_report(
     Raises:
         ReportExistsError: before any run, if ``out`` exists and ``force`` is false.
     """
-    from dynamics import compiled
-    from harness import reports
+    from lienewton.dynamics import warmup
+    from lienewton.harness import reports
 
     writer = reports.ReportWriter(out, force=force, title=title, tol=TOL)
-    compiled.warm_up()  # compile (or load) the kernels before the clock and budgets start
+    warmup.warm_up()  # compile (or load) the kernels before the clock and budgets start
     start = time.perf_counter()
     ok = True
     with report.progress_bar(len(given) * len(names), enabled=progress) as bar:
@@ -228,7 +240,7 @@ def run_report(
 
 def print_summary(writer, budget: float) -> None:
     """Per problem on stdout: its sizes, the comparison table, failures, the verdict."""
-    from harness import reports
+    from lienewton.harness import reports
 
     for p in writer.problems:
         print()
@@ -249,8 +261,12 @@ def print_summary(writer, budget: float) -> None:
 
 def settings_section(names: Sequence[str], budget: float, solve_time: float, note: str = "") -> str:
     """The ``## Settings`` section of ``summary.md``."""
-    fd = [n for n in FD_METHODS if n in names]
-    cap = f" ({FD_BUDGET:g} s at most for {', '.join(fd)})" if fd else ""
+    caps = {}  # cap -> the foils run with it
+    for n in names:
+        if n in FOIL_BUDGETS and FOIL_BUDGETS[n] < budget:
+            caps.setdefault(FOIL_BUDGETS[n], []).append(n)
+    parts = [f"{c:g} s for {', '.join(ns)}" for c, ns in caps.items()]
+    cap = f" (at most {'; '.join(parts)})" if parts else ""
     return (
         "## Settings\n\n"
         f"- solvers: {', '.join(names)}{note}\n"

@@ -2,14 +2,14 @@
 
 The parts, by responsibility:
 
-* :mod:`harness.sweep_spec` — the sweep file (every key documented there), the grid and
+* :mod:`lienewton.harness.sweep_spec` — the sweep file (every key documented there), the grid and
   the seeded start points;
-* :mod:`harness.sweep_runner` — one run (:func:`execute`, the worker entry point) and
+* :mod:`lienewton.harness.sweep_runner` — one run (:func:`execute`, the worker entry point) and
   the process pool and Dask executors (:func:`run_specs`), with the thread pinning;
-* :mod:`harness.sweep_store` — ``results.csv`` (one row per run) and ``iterations.csv``
+* :mod:`lienewton.harness.sweep_store` — ``results.csv`` (one row per run) and ``iterations.csv``
   (every run's convergence), fsync'ed appends, torn tails, the companion file names;
-* :mod:`harness.sweep_record` — the rerun recording ``sweep.rrd``;
-* :mod:`harness.sweep_profiles` — performance and data profiles, per-solver summary,
+* :mod:`lienewton.harness.sweep_record` — the rerun recording ``sweep.rrd``;
+* :mod:`lienewton.harness.sweep_profiles` — performance and data profiles, per-solver summary,
   ``summary.md`` and the PNG plots;
 * this module — :func:`run_sweep`, which ties them together.  Its public names, and
   those of the parts that callers use, are importable from here.
@@ -45,9 +45,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import solvers  # noqa: F401  (``harness.sweep.solvers`` is the registry module, for callers)
-from harness.sweep_record import SweepRecorder, entity, write_recording  # noqa: F401
-from harness.sweep_runner import (  # noqa: F401  (re-exported)
+from lienewton import solvers  # noqa: F401  (``lienewton.harness.sweep.solvers`` is the registry module, for callers)
+from lienewton.harness.sweep_record import SweepRecorder, entity, write_recording  # noqa: F401
+from lienewton.harness.sweep_runner import (  # noqa: F401  (re-exported)
     ERROR_STATUS,
     HISTORY,
     THREAD_ENV,
@@ -55,7 +55,7 @@ from harness.sweep_runner import (  # noqa: F401  (re-exported)
     execute,
     run_specs,
 )
-from harness.sweep_spec import (  # noqa: F401  (re-exported)
+from lienewton.harness.sweep_spec import (  # noqa: F401  (re-exported)
     _KEYS,
     DEFAULT_MAX_TIME,
     DEFAULT_PERTURBATION,
@@ -68,7 +68,7 @@ from harness.sweep_spec import (  # noqa: F401  (re-exported)
     run_id,
     start_point,
 )
-from harness.sweep_store import (  # noqa: F401  (re-exported)
+from lienewton.harness.sweep_store import (  # noqa: F401  (re-exported)
     COLUMNS,
     ITERATION_COLUMNS,
     ITERATION_TIMING_COLUMNS,
@@ -304,7 +304,7 @@ def run_sweep(
         raise SweepInterrupted(path, int(mine["run_id"].nunique()), len(runs))
     written: dict[str, Path] = {}
     if report:
-        from harness.sweep_profiles import write_report
+        from lienewton.harness.sweep_profiles import write_report
 
         written = write_report(path, files["iterations"], name=sweep.name)
     statuses = dict(sorted(Counter(mine["status"]).items()))

@@ -1,12 +1,12 @@
-"""The `lienewton sweep` command (registered with harness.cli.command).
+"""The `lienewton sweep` command (registered with ``cli_common.command``).
 
-The sweep file format is documented in :mod:`harness.sweep_spec`, the CSV columns in
-:mod:`harness.sweep_store`.
+The sweep file format is documented in :mod:`lienewton.harness.sweep_spec`, the CSV columns in
+:mod:`lienewton.harness.sweep_store`.
 Exit codes: 0 every run of the grid has a row; 1 the same, but some runs failed
 (status "error"); 2 a user error (bad sweep file, existing CSV without --resume or
 --force); 130 interrupted (Ctrl-C; the finished rows are kept, --resume goes on).
 Besides the results CSV it writes each run's iterations, a rerun recording and, at the
-end, profiles and a summary (see :mod:`harness.sweep`).
+end, profiles and a summary (see :mod:`lienewton.harness.sweep`).
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness import sweep as sweeps
-from harness.cli import PROG, UsageError, arg, command
+from lienewton.harness import sweep as sweeps
+from lienewton.harness.cli_common import PROG, UsageError, arg, command
 
 INTERRUPTED_EXIT = 130
 FAILED_RUNS_EXIT = 1

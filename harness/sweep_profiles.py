@@ -38,9 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.reports import _figure, _save_png, atomic_write_text, markdown_table
-from harness.sweep_spec import SweepError
-from harness.sweep_store import companions, read_iterations, read_results
+from lienewton.harness.report_plots import _figure
+from lienewton.harness.report_tables import markdown_table
+from lienewton.harness.reports import _save_png, atomic_write_text
+from lienewton.harness.sweep_spec import SweepError
+from lienewton.harness.sweep_store import companions, read_iterations, read_results
 
 INSTANCE: tuple[str, ...] = ("problem", "control_points", "degree", "points_per_span", "seed")
 SOLVED = "converged"
@@ -56,7 +58,7 @@ def evaluations(frame):
     Every call of the objective counts once, whatever its order (a gradient or Hessian
     call also returns J), and an approximation made from such calls does not count again:
 
-    * methods working from f alone (:data:`solvers.minimize.FUN_ONLY`: ``fd_bfgs``,
+    * methods working from f alone (:data:`lienewton.solvers.driver.FUN_ONLY`: ``fd_bfgs``,
       ``fd_newton_f``): ``nfev``, which counts every J call of their differences
       (their ``ngev``/``nhev`` count approximations formed);
     * the other ``fd_*`` methods (``fd_newton``: Hessians from differences of ∇J):
@@ -65,7 +67,7 @@ def evaluations(frame):
 
     Shape: a float Series like ``frame``'s index; NaN where a count is missing.
     """
-    from solvers.minimize import FUN_ONLY
+    from lienewton.solvers.driver import FUN_ONLY
 
     name = frame["solver"].astype(str)
     fun_only = name.isin(FUN_ONLY).to_numpy()
@@ -81,8 +83,8 @@ def _key(frame) -> list[tuple]:
 
 
 def solver_order(names) -> list[str]:
-    """The distinct ``names`` in the order of :data:`solvers.METHODS`, others by name."""
-    import solvers
+    """The distinct ``names`` in the order of :data:`lienewton.solvers.METHODS`, others by name."""
+    from lienewton import solvers
 
     known = list(solvers.METHODS)
     return sorted(set(names), key=lambda s: (known.index(s) if s in known else len(known), s))
@@ -91,7 +93,7 @@ def solver_order(names) -> list[str]:
 def complete(results):
     """(rows of complete instances, number of incomplete instances, solvers in order).
 
-    Solvers are in the order of :data:`solvers.METHODS`, others after them by name (not
+    Solvers are in the order of :data:`lienewton.solvers.METHODS`, others after them by name (not
     in row order, which is completion order); an instance is complete if every solver
     has a row for it.
 

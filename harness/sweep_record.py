@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.reports import APPLICATION_ID, TMP_MARK, _part, atomic_write
-from harness.sweep_runner import ERROR_STATUS
+from lienewton.harness.report_recording import APPLICATION_ID, _part
+from lienewton.harness.reports import TMP_MARK, atomic_write
+from lienewton.harness.sweep_runner import ERROR_STATUS
 
 
 def entity(problem: str, solver: str, run_id: str) -> str:

@@ -1,7 +1,7 @@
-"""The `lienewton sweep-report` command (registered with harness.cli.command).
+"""The `lienewton sweep-report` command (registered with ``cli_common.command``).
 
 Writes the profiles, ``summary.md`` and plots of a finished or interrupted sweep beside
-its results CSV (see :mod:`harness.sweep_profiles`), and with ``--recording`` rebuilds
+its results CSV (see :mod:`lienewton.harness.sweep_profiles`), and with ``--recording`` rebuilds
 its rerun recording from the CSVs.  Exit codes: 0 written; 2 a user error (no such
 CSV, not a sweep's CSV, no runs yet).
 """
@@ -11,11 +11,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from harness.cli import arg, command
-from harness.sweep_profiles import write_report
-from harness.sweep_record import write_recording
-from harness.sweep_spec import SweepError
-from harness.sweep_store import companions, read_iterations, read_results
+from lienewton.harness.cli_common import arg, command
+from lienewton.harness.sweep_profiles import write_report
+from lienewton.harness.sweep_record import write_recording
+from lienewton.harness.sweep_spec import SweepError
+from lienewton.harness.sweep_store import companions, read_iterations, read_results
 
 
 @command(

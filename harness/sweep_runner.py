@@ -27,9 +27,9 @@ from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-import solvers
-from harness.sweep_spec import RunSpec, SweepError, one_line, start_point
-from models import problem as problems
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.harness.sweep_spec import RunSpec, SweepError, one_line, start_point
 
 ERROR_STATUS = "error"
 HISTORY = "history"  # the row key of a run's per-iterate history (not a CSV column)
@@ -51,7 +51,7 @@ THREAD_ENV: dict[str, str] = {
 
 def _history(result) -> list[tuple]:
     """The row's history: (iteration, J, grad_norm, step, nfev, ngev, nhev, wall_time_s),
-    the counts as each iterate's record has them (``solvers.result.IterationRecord``)."""
+    the counts as each iterate's record has them (``lienewton.solvers.result.IterationRecord``)."""
     return [(int(h.iteration), float(h.fun), float(h.grad_norm), float(h.step), int(h.nfev),
              int(h.ngev), int(h.nhev), float(h.elapsed)) for h in result.history]  # fmt: skip
 
@@ -105,7 +105,7 @@ def execute(spec: RunSpec, pin_threads: bool = True) -> dict[str, Any]:
             degree=spec.degree,
             points_per_span=spec.points_per_span,
         )
-        obj = problems.build(problem, threads=1)
+        obj = build(problem, threads=1)
         x0 = start_point(obj, spec.seed, spec.perturbation)
         result = solvers.minimize(
             obj,

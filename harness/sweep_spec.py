@@ -1,7 +1,7 @@
 """Sweep files: the grid of runs (problems × solvers × splines × quadrature × seeds).
 
 A sweep file is TOML.  Every key, with its default (all but ``problems`` and
-``solvers`` are optional):
+``lienewton.solvers`` are optional):
 
 .. code-block:: toml
 
@@ -23,8 +23,9 @@ A sweep file is TOML.  Every key, with its default (all but ``problems`` and
 
 The grid axes (``problems`` ... ``seeds``) are non-empty lists without repeats; the
 runs are their Cartesian product, in that order.  Unknown keys, wrong types and
-unknown solvers or problems are :class:`~models.errors.ProblemError` naming the file
-and the key.  Problems are loaded when the sweep file is read (so a typo fails before
+unknown solvers or problems are :class:`~lienewton.models.errors.ProblemError` naming the file
+and the key (the checks of :mod:`lienewton.models.toml_check`, shared with problem files).
+Problems are loaded when the sweep file is read (so a typo fails before
 any run), but built per run: a problem that fails to build (a closed chain, bounds
 that exclude the start, a spline with too few control points for its degree) is a
 failed run, not a failed sweep.  A problem with an ``[initial_guess]`` has a fixed
@@ -40,18 +41,17 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 import os
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-import solvers
-from models import problem as problems
-from models.errors import LieNewtonError, ProblemError
+from lienewton import solvers
+from lienewton.models import problem as problems
+from lienewton.models import toml_check as check
+from lienewton.models.errors import LieNewtonError, ProblemError
 
 DEFAULT_MAX_TIME = 60.0  # s per run
 DEFAULT_PERTURBATION = 0.1  # rad (hinges) or m (slides)
@@ -156,50 +156,6 @@ def run_id(
     return f"{problem}|{solver}|m{control_points}|k{degree}|q{points_per_span}|s{seed}"
 
 
-def _what(v: Any) -> str:
-    return f"{v!r} ({type(v).__name__})"
-
-
-def _int_list(where: str, key: str, v: Any, minimum: int) -> tuple[int, ...]:
-    expected = f"a non-empty list of distinct integers >= {minimum}"
-    if not isinstance(v, list):
-        raise ProblemError(f"{where}: key {key!r}: got {_what(v)}, expected {expected}")
-    if not v:
-        raise ProblemError(f"{where}: key {key!r}: empty list (no runs), expected {expected}")
-    for i, x in enumerate(v):
-        if not isinstance(x, int) or isinstance(x, bool) or x < minimum:
-            raise ProblemError(
-                f"{where}: key '{key}[{i}]': got {_what(x)}, expected an integer >= {minimum}"
-            )
-    if len(set(v)) != len(v):
-        raise ProblemError(f"{where}: key {key!r}: values repeat in {v}, expected {expected}")
-    return tuple(v)
-
-
-def _str_list(where: str, key: str, v: Any) -> tuple[str, ...]:
-    expected = "a non-empty list of distinct strings"
-    if not isinstance(v, list):
-        raise ProblemError(f"{where}: key {key!r}: got {_what(v)}, expected {expected}")
-    if not v:
-        raise ProblemError(f"{where}: key {key!r}: empty list (no runs), expected {expected}")
-    for i, x in enumerate(v):
-        if not isinstance(x, str) or not x:
-            raise ProblemError(
-                f"{where}: key '{key}[{i}]': got {_what(x)}, expected a non-empty string"
-            )
-    if len(set(v)) != len(v):
-        raise ProblemError(f"{where}: key {key!r}: values repeat in {v}, expected {expected}")
-    return tuple(v)
-
-
-def _positive(where: str, key: str, v: Any, *, zero: bool = False) -> float:
-    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-    if not ok or not (v >= 0 if zero else v > 0):
-        what = "a finite number >= 0" if zero else "a finite number > 0"
-        raise ProblemError(f"{where}: key {key!r}: got {_what(v)}, expected {what}")
-    return float(v)
-
-
 def _load_entry(where: str, base: Path, i: int, entry: str) -> problems.Problem:
     """A ``problems`` entry: a bundled name, or a path relative to the sweep file."""
     target: str | Path = entry
@@ -219,28 +175,20 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
         ProblemError: naming ``where``, the key and what was expected.
     """
     base = base if base is not None else Path.cwd()
-    extra = sorted(set(data) - _KEYS)
-    if extra:
-        raise ProblemError(f"{where}: unknown key {extra[0]!r}; expected one of {sorted(_KEYS)}")
-    for key in ("problems", "solvers"):
-        if key not in data:
-            raise ProblemError(f"{where}: missing key {key!r}")
+    check.check_keys(where, data, _KEYS)
+    check.require(where, data, ("problems", "solvers"))
     name = data.get("name", Path(where).stem)
     if (
         not isinstance(name, str)
         or not re.fullmatch(r"[A-Za-z0-9_.-]+", name)
         or name in {".", ".."}
     ):
-        raise ProblemError(
-            f"{where}: key 'name': got {_what(name)}, expected a name of letters, "
-            "digits, '_', '-' or '.' (it names the output folder)"
-        )
+        raise check.error(where, "name", check.described(name), "a name of letters, digits, "
+                          "'_', '-' or '.' (it names the output folder)")  # fmt: skip
     description = data.get("description", "")
     if not isinstance(description, str):
-        raise ProblemError(
-            f"{where}: key 'description': got {_what(description)}, expected a string"
-        )
-    entries = _str_list(where, "problems", data["problems"])
+        raise check.error(where, "description", check.described(description), "a string")
+    entries = check.str_list(where, "problems", data["problems"])
     loaded = tuple(_load_entry(where, base, i, e) for i, e in enumerate(entries))
     seen: dict[str, int] = {}
     for i, p in enumerate(loaded):
@@ -255,7 +203,7 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
                 f"both named {p.name!r}; run ids need distinct problem names"
             )
         seen[p.name] = i
-    names = _str_list(where, "solvers", data["solvers"])
+    names = check.str_list(where, "solvers", data["solvers"])
     for i, s in enumerate(names):
         if s not in solvers.METHODS:
             raise ProblemError(
@@ -264,20 +212,14 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
             )
     axes = {}
     for key in ("control_points", "degree", "points_per_span"):
-        axes[key] = _int_list(where, key, data[key], 1) if key in data else None
-    seeds = _int_list(where, "seeds", data["seeds"], 0) if "seeds" in data else (0,)
+        axes[key] = check.int_list(where, key, data[key], 1) if key in data else None
+    seeds = check.int_list(where, "seeds", data["seeds"], 0) if "seeds" in data else (0,)
     max_iter = data.get("max_iter")
-    if max_iter is not None and (
-        not isinstance(max_iter, int) or isinstance(max_iter, bool) or max_iter < 0
-    ):
-        raise ProblemError(
-            f"{where}: key 'max_iter': got {_what(max_iter)}, expected an integer >= 0"
-        )
+    if max_iter is not None:
+        check.integer(where, "max_iter", max_iter, 0)
     output = data.get("output")
     if output is not None and (not isinstance(output, str) or not output.endswith(".csv")):
-        raise ProblemError(
-            f"{where}: key 'output': got {_what(output)}, expected a path ending in .csv"
-        )
+        raise check.error(where, "output", check.described(output), "a path ending in .csv")
     return Sweep(
         name=name,
         source=where,
@@ -287,12 +229,12 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
         degree=axes["degree"],
         points_per_span=axes["points_per_span"],
         seeds=seeds,
-        perturbation=_positive(
+        perturbation=check.positive(
             where, "perturbation", data.get("perturbation", DEFAULT_PERTURBATION), zero=True
         ),
-        tol=_positive(where, "tol", data.get("tol", 1e-2)),
+        tol=check.positive(where, "tol", data.get("tol", 1e-2)),
         max_iter=max_iter,
-        max_time=_positive(where, "max_time", data.get("max_time", DEFAULT_MAX_TIME)),
+        max_time=check.positive(where, "max_time", data.get("max_time", DEFAULT_MAX_TIME)),
         output=output,
     )
 
@@ -304,13 +246,7 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
         ProblemError: unreadable file, invalid TOML, or a bad key (named in the message).
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise ProblemError(f"{path}: not valid TOML: {e}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ProblemError(f"{path}: cannot read the sweep file: {e}") from None
-    return parse_sweep(data, str(path), base=path.parent)
+    return parse_sweep(check.read_toml(path, "sweep"), str(path), base=path.parent)
 
 
 def start_point(obj, seed: int, perturbation: float) -> np.ndarray:

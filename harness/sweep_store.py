@@ -37,8 +37,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from harness.reports import atomic_write
-from harness.sweep_spec import SweepError, one_line
+from lienewton.harness.reports import atomic_write
+from lienewton.harness.sweep_spec import SweepError, one_line
 
 COLUMNS: tuple[str, ...] = (
     "run_id", "problem", "solver", "control_points", "degree", "points_per_span", "seed",

@@ -1,6 +1,6 @@
-"""The MJCF models shipped inside the installed ``models`` package.
+"""The MJCF models shipped inside the installed ``lienewton.models`` package.
 
-A bundled model is a ``*.xml`` file directly in the ``models`` package
+A bundled model is a ``*.xml`` file directly in the ``lienewton.models`` package
 directory (e.g. ``models/two_link.xml``); its *name* is the file stem.
 Files in sub-folders (meshes, included fragments, problem files) are
 package data too, but are not listed as models.
@@ -11,12 +11,12 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
-from models.errors import ModelError
+from lienewton.models.errors import ModelError
 
 
 def bundled_dir() -> Path:
-    """Directory of the installed ``models`` package (editable or not)."""
-    return Path(str(files("models")))
+    """Directory of the installed ``lienewton.models`` package (editable or not)."""
+    return Path(str(files("lienewton.models")))
 
 
 def bundled_models() -> list[Path]:

@@ -15,7 +15,7 @@ Conventions (used throughout the project):
 * ``inertia[k]`` is the 6×6 spatial inertia J_k of eq. 20 in frame k.
 * Twists are (ω, v), wrenches (m, f); SI units; hinge angles in radians.
 
-The model holds data only; algorithms are plain functions in ``dynamics``.
+The model holds data only; algorithms are plain functions in ``lienewton.dynamics``.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models.errors import ModelError
+from lienewton.models.errors import ModelError
 
 JOINT_TYPES = ("hinge", "slide")
 EQUALITY_TYPES = ("connect", "weld")

@@ -6,26 +6,28 @@ differences of the analytic gradient), ``fd_newton_f`` and ``fd_bfgs`` (function
 only). A problem
 implements :class:`Objective`; Hessians may be :class:`BandedHessian`. Every method honours
 box bounds (Bertsekas' projected Newton) and stops on the projected-gradient 2-norm.
+
+No name exported here is also a module's name, so ``import lienewton.solvers.newton``
+gives the module: the package exports :func:`minimize` (its module is
+:mod:`lienewton.solvers.driver`), the types and helpers below, and no method function;
+call a method by name through :func:`minimize`, or import it from its module
+(``from lienewton.solvers.newton import newton``).
 """
 
-from solvers.banded import BandedCholesky, BandedHessian
-from solvers.bfgs import bfgs
-from solvers.check import DerivativeCheck, check_derivatives
-from solvers.errors import DerivativeCheckError, SolverError
-from solvers.fd_bfgs import fd_bfgs
-from solvers.fd_newton import fd_newton, fd_newton_f
-from solvers.finite_difference import (
+from lienewton.solvers.banded import BandedCholesky, BandedHessian
+from lienewton.solvers.check import DerivativeCheck, check_derivatives
+from lienewton.solvers.driver import METHODS, default_max_iter, method_options, minimize
+from lienewton.solvers.errors import DerivativeCheckError, SolverError
+from lienewton.solvers.finite_difference import (
     FiniteDifferenceObjective,
     fd_gradient,
     fd_hessian,
     fd_hessian_f,
 )
-from solvers.minimize import METHODS, default_max_iter, method_options, minimize
-from solvers.newton import modified_cholesky, newton
-from solvers.objective import Hessian, Objective
-from solvers.result import IterationRecord, Result, Status
-from solvers.steepest_descent import steepest_descent
-from solvers.tracker import Tracker
+from lienewton.solvers.newton import modified_cholesky
+from lienewton.solvers.objective import Hessian, Objective
+from lienewton.solvers.result import IterationRecord, Result, Status
+from lienewton.solvers.tracker import Tracker
 
 __all__ = [
     "METHODS",
@@ -41,18 +43,12 @@ __all__ = [
     "SolverError",
     "Status",
     "Tracker",
-    "bfgs",
     "check_derivatives",
     "default_max_iter",
-    "fd_bfgs",
     "fd_gradient",
     "fd_hessian",
     "fd_hessian_f",
-    "fd_newton",
-    "fd_newton_f",
     "method_options",
     "minimize",
     "modified_cholesky",
-    "newton",
-    "steepest_descent",
 ]

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.linalg.lapack import dpbtrf as _dpbtrf
 from scipy.linalg.lapack import dpbtrs as _dpbtrs
 
-from solvers.errors import SolverError
+from lienewton.solvers.errors import SolverError
 
 
 class BandedCholesky:

@@ -24,7 +24,7 @@ The update is skipped when sᵀy ≤ ε‖s‖‖y‖ (counted in ``Result.nskip
 positive definite; a direction that is nevertheless not a descent direction resets M to I.
 
 Line search and bounds:
-* If every ε-active variable (Bertsekas' set A, :mod:`solvers.bounds`) sits exactly on its
+* If every ε-active variable (Bertsekas' set A, :mod:`lienewton.solvers.bounds`) sits exactly on its
   bound (in particular if none is active), the projection arc is the ray x + α d_face,
   d_face = d with the active components zeroed, up to the first free variable's bound; the
   step then comes from a strong-Wolfe search (N&W Alg. 3.5/3.6, c1 = 1e-4, c2 = 0.9) on it,
@@ -50,11 +50,11 @@ from typing import TextIO
 import numpy as np
 import scipy.linalg
 
-from solvers.errors import SolverError
-from solvers.line_search import armijo_arc, strong_wolfe
-from solvers.objective import Objective
-from solvers.result import Result, Status
-from solvers.tracker import Callback, Tracker
+from lienewton.solvers.errors import SolverError
+from lienewton.solvers.line_search import armijo_arc, strong_wolfe
+from lienewton.solvers.objective import Objective
+from lienewton.solvers.result import Result, Status
+from lienewton.solvers.tracker import Callback, Tracker
 
 _EPS = float(np.finfo(float).eps)
 INITIAL_STEPS = ("interpolate", "unit")
@@ -260,7 +260,7 @@ def bfgs(
             (J = 92.43, 21 iterations).
 
     Returns:
-        The :class:`~solvers.result.Result`.
+        The :class:`~lienewton.solvers.result.Result`.
     """
     tracker = Tracker(
         problem,

@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from solvers.errors import SolverError
+from lienewton.solvers.errors import SolverError
 
 # A variable within this relative distance of a bound at the end of a run is reported as
 # active. The projection puts variables exactly on their bounds; the slack only absorbs the

@@ -19,10 +19,10 @@ from typing import TextIO
 
 import numpy as np
 
-from solvers.banded import BandedHessian
-from solvers.errors import DerivativeCheckError
-from solvers.finite_difference import GRAD_STEP, fd_gradient
-from solvers.objective import Objective
+from lienewton.solvers.banded import BandedHessian
+from lienewton.solvers.errors import DerivativeCheckError
+from lienewton.solvers.finite_difference import GRAD_STEP, fd_gradient
+from lienewton.solvers.objective import Objective
 
 DEFAULT_RTOL = 1e-4
 

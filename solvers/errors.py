@@ -7,15 +7,13 @@ raised by ``minimize(..., check_derivatives=True)`` when an objective's analytic
 disagree with central finite differences.
 
 The solvers package is kept free of imports from the rest of the project, so these do not
-derive from ``models.errors.LieNewtonError``.
+derive from ``lienewton.models.errors.LieNewtonError``; and this module imports nothing of
+the package (every solver module imports it), so it cannot be part of an import cycle.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from solvers.check import DerivativeCheck
+from typing import Any
 
 
 class SolverError(ValueError):
@@ -26,9 +24,9 @@ class DerivativeCheckError(Exception):
     """Analytic derivatives disagree with central finite differences at x0.
 
     Attributes:
-        check: The measured relative errors (:class:`solvers.check.DerivativeCheck`).
+        check: The measured relative errors (:class:`lienewton.solvers.check.DerivativeCheck`).
     """
 
-    def __init__(self, message: str, check: DerivativeCheck) -> None:
+    def __init__(self, message: str, check: Any) -> None:
         super().__init__(message)
         self.check = check

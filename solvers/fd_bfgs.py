@@ -1,5 +1,6 @@
-"""The finite-difference foil for BFGS: :func:`solvers.bfgs.bfgs`'s algorithm, with the
-gradient approximated by central differences of ``fun`` (:mod:`solvers.finite_difference`).
+"""The finite-difference foil for BFGS: :func:`lienewton.solvers.bfgs.bfgs`'s algorithm, with the
+gradient approximated by central differences of ``fun``
+(:mod:`lienewton.solvers.finite_difference`).
 """
 
 from __future__ import annotations
@@ -8,12 +9,12 @@ from typing import TextIO
 
 import numpy as np
 
-from solvers.bfgs import run_bfgs
-from solvers.fd_newton import run_fd
-from solvers.finite_difference import FiniteDifferenceObjective
-from solvers.objective import Objective
-from solvers.result import Result
-from solvers.tracker import Callback
+from lienewton.solvers.bfgs import run_bfgs
+from lienewton.solvers.fd_newton import run_fd
+from lienewton.solvers.finite_difference import FiniteDifferenceObjective
+from lienewton.solvers.objective import Objective
+from lienewton.solvers.result import Result
+from lienewton.solvers.tracker import Callback
 
 
 def fd_bfgs(
@@ -34,9 +35,9 @@ def fd_bfgs(
     Args:
         problem: The objective; only ``fun`` (and bounds) are used.
         x0, tol, max_iter, criterion, max_time, callback, output: As for
-            :func:`solvers.bfgs.bfgs` (max_iter None: 200·N).
+            :func:`lienewton.solvers.bfgs.bfgs` (max_iter None: 200·N).
         **bfgs_options: ``eps_active``, ``c1``, ``c2``, ``shrink``, ``max_backtracks``,
-            ``max_wolfe_evals``, ``initial_step`` of :func:`solvers.bfgs.bfgs`.
+            ``max_wolfe_evals``, ``initial_step`` of :func:`lienewton.solvers.bfgs.bfgs`.
     """
     return run_fd(
         FiniteDifferenceObjective(problem, "dense", derivatives="fun"),

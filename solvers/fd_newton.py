@@ -1,5 +1,5 @@
-"""The finite-difference foils for Newton: :func:`solvers.newton.newton`'s algorithm with
-the Hessian approximated (:mod:`solvers.finite_difference`).
+"""The finite-difference foils for Newton: :func:`lienewton.solvers.newton.newton`'s algorithm with
+the Hessian approximated (:mod:`lienewton.solvers.finite_difference`).
 
 * ``fd_newton``: the problem's analytic gradient, the Hessian from central differences of it
   (2N gradient calls per Hessian, 2(2b + 1) with ``hessian="grouped"``). This is the foil a
@@ -15,11 +15,11 @@ from typing import TextIO
 
 import numpy as np
 
-from solvers.finite_difference import FiniteDifferenceObjective
-from solvers.newton import run_newton
-from solvers.objective import Objective
-from solvers.result import Result
-from solvers.tracker import Callback, Tracker
+from lienewton.solvers.finite_difference import FiniteDifferenceObjective
+from lienewton.solvers.newton import run_newton
+from lienewton.solvers.objective import Objective
+from lienewton.solvers.result import Result
+from lienewton.solvers.tracker import Callback, Tracker
 
 
 def run_fd(
@@ -67,10 +67,10 @@ def fd_newton(
     Args:
         problem: The objective; ``fun``, ``grad`` (and bounds, ``bandwidth``) are used.
         x0, tol, max_iter, criterion, max_time, callback, output: As for
-            :func:`solvers.newton.newton`.
+            :func:`lienewton.solvers.newton.newton`.
         hessian: "dense" or "grouped".
         **newton_options: ``eps_active``, ``c1``, ``shrink``, ``max_backtracks``,
-            ``beta``, ``mu_growth``, ``mu_decay`` of :func:`solvers.newton.newton`.
+            ``beta``, ``mu_growth``, ``mu_decay`` of :func:`lienewton.solvers.newton.newton`.
     """
     return run_fd(
         FiniteDifferenceObjective(problem, hessian, derivatives="grad"),
@@ -107,7 +107,7 @@ def fd_newton_f(
     Args:
         problem: The objective; only ``fun`` (and bounds) are used.
         x0, tol, max_iter, criterion, max_time, callback, output: As for
-            :func:`solvers.newton.newton`.
+            :func:`lienewton.solvers.newton.newton`.
         **newton_options: As for :func:`fd_newton`.
     """
     return run_fd(

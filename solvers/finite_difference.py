@@ -38,9 +38,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from solvers.banded import BandedHessian
-from solvers.errors import SolverError
-from solvers.objective import Hessian, Objective
+from lienewton.solvers.banded import BandedHessian
+from lienewton.solvers.errors import SolverError
+from lienewton.solvers.objective import Hessian, Objective
 
 EPS = float(np.finfo(float).eps)
 GRAD_STEP = EPS ** (1.0 / 3.0)
@@ -171,7 +171,7 @@ class FiniteDifferenceObjective:
     """Wraps an objective so that ``grad`` and ``hess`` are finite-difference approximations.
 
     Args:
-        problem: Any :class:`~solvers.objective.Objective`; ``grad`` is used only with
+        problem: Any :class:`~lienewton.solvers.objective.Objective`; ``grad`` is used only with
             ``derivatives="grad"``, ``hess`` never.
         hessian: "dense" (all N columns; ``bandwidth`` is reported as None so that Newton
             also solves densely) or "grouped" (banded CPR grouping; needs

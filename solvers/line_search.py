@@ -13,8 +13,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from solvers.bounds import Box
-from solvers.result import Status
+from lienewton.solvers.bounds import Box
+from lienewton.solvers.result import Status
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,7 +76,7 @@ def armijo_arc(
     progress. Once a trial lands within rounding noise of f(x) (``ROUNDOFF``·max(1, |f|))
     while the linear model also predicts less than that, shorter steps cannot do better:
     the search stops and reports ``roundoff``, so that the caller may judge the step by
-    the gradient instead (:meth:`solvers.tracker.Tracker.roundoff_step`).
+    the gradient instead (:meth:`lienewton.solvers.tracker.Tracker.roundoff_step`).
 
     After a rejected trial, the next α minimises the quadratic through f(x), the slope and
     f(x(α)) (Nocedal & Wright, section 3.5), safeguarded to [0.1α, ``shrink``·α]; an

@@ -20,7 +20,7 @@ is when the problem declares no bandwidth, and is cut to its band when it does. 
 factorisations tried are counted in ``Result.nfact``.
 
 Bounds (Bertsekas 1982, two-metric projection): on the ε-active set A (see
-:mod:`solvers.bounds`) the direction is the diagonally scaled gradient d_i = −g_i / H_ii
+:mod:`lienewton.solvers.bounds`) the direction is the diagonally scaled gradient d_i = −g_i / H_ii
 (−g_i where H_ii ≤ 0); on the free variables F it is the modified-Newton direction of the
 principal block, d_F = −(H_FF + μI)⁻¹ g_F, where H_FF is still banded. The step is
 accepted by Armijo backtracking along the projection arc P(x + α d), trying the full step
@@ -35,13 +35,13 @@ from typing import TextIO
 import numpy as np
 import scipy.linalg
 
-from solvers.banded import BandedCholesky, BandedHessian
-from solvers.bounds import Box
-from solvers.errors import SolverError
-from solvers.line_search import armijo_arc
-from solvers.objective import Hessian, Objective
-from solvers.result import Result, Status
-from solvers.tracker import Callback, Tracker, all_finite
+from lienewton.solvers.banded import BandedCholesky, BandedHessian
+from lienewton.solvers.bounds import Box
+from lienewton.solvers.errors import SolverError
+from lienewton.solvers.line_search import armijo_arc
+from lienewton.solvers.objective import Hessian, Objective
+from lienewton.solvers.result import Result, Status
+from lienewton.solvers.tracker import Callback, Tracker, all_finite
 
 
 class DenseCholesky:
@@ -250,7 +250,7 @@ def newton(
         mu_decay: The first shift tried is at least the previous iteration's over this.
 
     Returns:
-        The :class:`~solvers.result.Result`.
+        The :class:`~lienewton.solvers.result.Result`.
     """
     tracker = Tracker(
         problem,

@@ -6,7 +6,7 @@ B-spline control points of all joints, flattened).
 
 Conventions:
     * x, g: shape (N,) float arrays.
-    * H: either a dense (N, N) ndarray or a :class:`solvers.banded.BandedHessian`.
+    * H: either a dense (N, N) ndarray or a :class:`lienewton.solvers.banded.BandedHessian`.
     * ``fun`` may return ``+inf`` where the point is infeasible (e.g. a closed-chain loop
       fails to close); line searches then shorten the step. NaN (or ``-inf``) is treated as
       an error and ends the run with ``Status.NON_FINITE``.
@@ -19,7 +19,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from solvers.banded import BandedHessian
+from lienewton.solvers.banded import BandedHessian
 
 Hessian = np.ndarray | BandedHessian
 

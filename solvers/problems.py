@@ -1,14 +1,15 @@
-"""Small analytic objectives implementing :class:`~solvers.objective.Objective`.
+"""Small analytic objectives implementing :class:`~lienewton.solvers.objective.Objective`.
 
 For tests, benchmarks and examples, as ``scipy.optimize.rosen`` is for scipy. Each has a
-banded Hessian (returned as a :class:`~solvers.banded.BandedHessian`) and a known minimiser.
+banded Hessian (returned as a :class:`~lienewton.solvers.banded.BandedHessian`) and a
+known minimiser.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from solvers.banded import BandedHessian
+from lienewton.solvers.banded import BandedHessian
 
 
 class BandedQuadratic:

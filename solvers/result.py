@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from solvers.check import DerivativeCheck
+    from lienewton.solvers.check import DerivativeCheck
 
 
 class Status(enum.Enum):

@@ -2,7 +2,7 @@
 
 The direction is d = −g (the identity scaling of Bertsekas' two-metric method, so with
 bounds this is the projected-gradient method; ε-active variables are treated as in
-:func:`solvers.line_search.armijo_arc`). The first trial step of each backtracking search
+:func:`lienewton.solvers.line_search.armijo_arc`). The first trial step of each backtracking search
 follows Nocedal & Wright eq. 3.60, α₀ = α_{k−1} g_{k−1}ᵀd_{k−1} / g_kᵀd_k (the first-order
 change is assumed equal to the previous iteration's); the very first one is min(1, 1/‖g‖₂),
 a step of length at most 1.
@@ -14,10 +14,10 @@ from typing import TextIO
 
 import numpy as np
 
-from solvers.line_search import armijo_arc
-from solvers.objective import Objective
-from solvers.result import Result, Status
-from solvers.tracker import Callback, Tracker
+from lienewton.solvers.line_search import armijo_arc
+from lienewton.solvers.objective import Objective
+from lienewton.solvers.result import Result, Status
+from lienewton.solvers.tracker import Callback, Tracker
 
 
 def run_steepest_descent(
@@ -107,7 +107,7 @@ def steepest_descent(
         max_backtracks: Step reductions before the line search fails.
 
     Returns:
-        The :class:`~solvers.result.Result`.
+        The :class:`~lienewton.solvers.result.Result`.
     """
     tracker = Tracker(
         problem,

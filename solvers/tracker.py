@@ -4,7 +4,7 @@ A method creates a :class:`Tracker`, evaluates the objective only through
 ``tracker.fun/grad/hess`` (so nfev/ngev/nhev are counted), and calls
 :meth:`Tracker.record` once per accepted iterate. ``record`` returns a :class:`Status` when
 the run must end, and :meth:`Tracker.finish` builds the :class:`Result`. User-written methods
-(see :func:`solvers.minimize`) may use it the same way.
+(see :func:`lienewton.solvers.minimize`) may use it the same way.
 
 Order of the end-of-iteration tests: non-finite values, convergence, callback, max_iter,
 max_time. So a point that is both converged and over budget reports CONVERGED.
@@ -27,12 +27,12 @@ from typing import TextIO
 
 import numpy as np
 
-from solvers.banded import BandedHessian
-from solvers.bounds import Box
-from solvers.errors import SolverError
-from solvers.line_search import ROUNDOFF
-from solvers.objective import Hessian, Objective
-from solvers.result import IterationRecord, Result, Status
+from lienewton.solvers.banded import BandedHessian
+from lienewton.solvers.bounds import Box
+from lienewton.solvers.errors import SolverError
+from lienewton.solvers.line_search import ROUNDOFF
+from lienewton.solvers.objective import Hessian, Objective
+from lienewton.solvers.result import IterationRecord, Result, Status
 
 Callback = Callable[[IterationRecord, np.ndarray], "bool | None"]
 CRITERIA = ("absolute", "relative")

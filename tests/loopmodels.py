@@ -17,7 +17,8 @@ import mujoco
 import numpy as np
 from hypothesis import strategies as st
 
-from models.problem import build, parse_problem
+from lienewton.dynamics.build import build
+from lienewton.models.problem import parse_problem
 
 
 def _quat_y(angle):

@@ -70,7 +70,7 @@ from dataclasses import dataclass
 import numpy as np
 from hypothesis import strategies as st
 
-from models.chains import chain_xml  # noqa: F401  (re-exported: the tests import it here)
+from lienewton.models.chains import chain_xml  # noqa: F401  (re-exported: the tests import it here)
 
 # --------------------------------------------------------------------------
 # comparison

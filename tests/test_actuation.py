@@ -13,12 +13,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from loopmodels import check_forces
+from oracles import accelerations
 
-import models
-from dynamics import fast
-from dynamics.actuation import distribute
-from dynamics.loops import LoopClosure
-from models.problem import load_problem
+from lienewton import models
+from lienewton.dynamics import fast
+from lienewton.dynamics.actuation import distribute
+from lienewton.dynamics.loops import LoopClosure
+from lienewton.models.problem import load_problem
 
 
 def _setup(name, T=12, seed=0):
@@ -39,7 +40,7 @@ def _setup(name, T=12, seed=0):
     yd, ydd = rng.uniform(-1, 1, (2, T, len(indep)))
     q = lc.solve(y)
     qd, G = lc.velocities(q, yd)
-    qdd = lc.accelerations(q, qd, ydd, G)
+    qdd = accelerations(lc, q, qd, ydd, G)
     ext = np.zeros(model.n)
     for j, v in p.external_torques.items():
         ext[model.joint_index(j)] = v

@@ -5,16 +5,18 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-import models
-from dynamics import fast
-from harness import casadi_peer
-from harness.cli import main
-from models.problem import build, load_problem
+from lienewton import models
+from lienewton.dynamics import fast
+from lienewton.dynamics.build import build
+from lienewton.harness import casadi_peer
+from lienewton.harness.cli import main
+from lienewton.models.problem import load_problem
 from randmodels import model_and_states
 
 ca = pytest.importorskip("casadi")
@@ -75,7 +77,7 @@ def test_mapped_and_expanded_transcriptions_agree_with_ours(name):
 
 
 def test_ipopt_reaches_our_newton_cost_on_the_two_link():
-    import solvers
+    from lienewton import solvers
 
     obj = build(load_problem("two_link"))
     ours = solvers.minimize(obj, method="newton", tol=1e-2)
@@ -99,9 +101,15 @@ def test_bench_quick_writes_a_checked_report(tmp_path, capsys):
     sections = {r["section"] for r in rows}
     assert sections == {
         "casadi", "pinocchio", "finite_differences", "scaling_control_points",
-        "scaling_bodies", "memory", "threads",
+        "scaling_bodies", "memory", "threads", "peers",
     }  # fmt: skip
     by = {(r["section"], r["case"], r["method"], r["quantity"]): r for r in rows}
+    # the peers' section: our dynamics checked against mj_inverse; without a peer Python the
+    # peers' rows say so rather than failing the bench
+    assert by[("peers", "two_link", "ours newton", "dynamics_check")]["status"] == "passed"
+    if not os.environ.get("LIENEWTON_PEER_PYTHON"):
+        peer = by[("peers", "two_link", "crocoddyl fddp rk4", "solve")]
+        assert peer["status"] == "not installed"
     # CasADi reached our cost, and each ratio is the quotient of its two medians
     same = by[("casadi", "two_link", "ours newton / casadi ipopt sx", "same_cost")]
     assert float(same["ratio"]) <= 1e-6 and same["met"] == "True"
@@ -146,7 +154,7 @@ def test_bench_quick_writes_a_checked_report(tmp_path, capsys):
 
 
 def test_busy_loops_run_for_the_block_and_are_stopped():
-    from harness.bench import busy_loops
+    from lienewton.harness.bench_scaling import busy_loops
 
     with busy_loops(2) as procs:
         assert len(procs) == 2 and all(p.poll() is None for p in procs)
@@ -175,7 +183,7 @@ def _stored_run(folder, machine, number, when, ratios):
 
 
 def test_bench_history_flags_a_ratio_that_worsened(tmp_path, capsys):
-    from harness import bench_history
+    from lienewton.harness import bench_history
 
     # two machines: runs are ordered by date across them, not by file number
     _stored_run(tmp_path, "m1", 1, "2026-01-01T00:00:00", {"test_ours_a": (0.50, "lower"),
@@ -252,7 +260,7 @@ def test_grouping_rows_when_the_dense_hessian_exceeds_the_budget():
     FD solves give lower bounds; the grouped approximation is still timed."""
     import dataclasses
 
-    from harness import bench
+    from lienewton.harness import bench
 
     s = dataclasses.replace(bench.QUICK, fd_cases=(), fd_budget=1e-9)
     b = bench.Bench(progress=lambda m: None)
@@ -265,3 +273,51 @@ def test_grouping_rows_when_the_dense_hessian_exceeds_the_budget():
     assert ratio.bound == "≥" and "budget" in ratio.note
     # both capped: no ratio rather than a meaningless one
     assert math.isnan(by["fd_newton grouped / fd_newton dense", "ratio solve"].ratio)
+
+
+def test_cold_runs_and_the_compiled_library_give_the_same_answers(tmp_path):
+    """The casadi section's fresh-process runs (here with the warm numba cache: the
+    mechanics, not the compile) and a solver loaded from a compiled library reach the J of
+    the in-process solves, both sides agreeing to 1e-8 at their chosen tolerances."""
+    from lienewton.harness import bench_casadi
+    from lienewton.harness.bench_rows import solve
+
+    obj = build(load_problem("two_link"), threads=1)
+    warm = solve(obj, "newton", tol=bench_casadi.OURS_TOL)
+    args = ("two_link", "newton", bench_casadi.OURS_TOL)
+    ours = bench_casadi.cold_run(bench_casadi._OURS_COLD, args)
+    assert ours["status"] == "converged" and ours["wall"] > 0
+    assert ours["cost"] == pytest.approx(warm.fun, rel=1e-12)
+    peer = bench_casadi.peer_cold("two_link", "sx", casadi_peer.IPOPT_TOL)
+    assert abs(peer["cost"] - warm.fun) <= bench_casadi.SAME_J * abs(peer["cost"])
+    if bench_casadi.c_compiler() is None:
+        pytest.skip("no C compiler")
+    library = tmp_path / "two_link.so"
+    first = casadi_peer.solve(obj, codegen=True, library=library)
+    again = casadi_peer.solve(obj, codegen=True, library=library)
+    assert first.compiled and not again.compiled and library.exists()
+    assert again.cost == pytest.approx(first.cost, rel=1e-12)
+    assert abs(again.cost - warm.fun) <= bench_casadi.SAME_J * abs(again.cost)
+
+
+def test_one_newton_iteration_per_side_needs_no_budget():
+    """The per-iteration rows of the grouping case: the first iteration from x0 on each side,
+    run to its end whatever the budget, and the ratio to ours; dense only where its Hessian
+    fits the budget."""
+    import dataclasses
+
+    from lienewton.harness import bench
+
+    s = dataclasses.replace(bench.QUICK, fd_cases=(), cpr_control_points=(64,))
+    b = bench.Bench(progress=lambda m: None)
+    bench.bench_finite_differences(b, s)
+    by = {(r.method, r.quantity): r for r in b.rows}
+    for label in ("newton", "fd_newton dense", "fd_newton grouped"):
+        row = by[label, "newton_iteration"]
+        assert row.iterations == 1 and row.seconds > 0
+    ratio = by["fd_newton dense / newton", "ratio newton_iteration"]
+    assert ratio.ratio == pytest.approx(
+        by["fd_newton dense", "newton_iteration"].seconds / by["newton", "newton_iteration"].seconds
+    )
+    assert ratio.target == ">= 10" and ratio.met == (ratio.ratio >= 10)
+    assert by["fd_newton dense / newton", "ratio solve"].target == ""

@@ -8,8 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.interpolate import BSpline
 
-from dynamics.bspline import ClampedBSpline, gauss_legendre
-from models.errors import ProblemError
+from lienewton.dynamics.bspline import ClampedBSpline, gauss_legendre
+from lienewton.models.errors import ProblemError
 from randmodels import assert_rel
 
 

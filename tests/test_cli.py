@@ -9,9 +9,9 @@ from types import SimpleNamespace
 
 import pytest
 
-import models
-from harness import __version__, cli
-from models.errors import ModelError
+from lienewton import models
+from lienewton.harness import __version__, cli
+from lienewton.models.errors import ModelError
 
 
 def test_main_help_exits_zero_and_lists_info(capsys):
@@ -37,7 +37,7 @@ def test_version(capsys):
 
 def test_python_m_harness_help_in_subprocess():
     proc = subprocess.run(
-        [sys.executable, "-m", "harness", "--help"],
+        [sys.executable, "-m", "lienewton", "--help"],
         capture_output=True,
         text=True,
         timeout=120,

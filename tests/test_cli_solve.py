@@ -1,4 +1,4 @@
-"""``lienewton problems``, ``solve`` and ``compare``, and the output helpers of harness.report.
+"""``lienewton problems``, ``solve`` and ``compare``, and the output helpers of harness.output.
 
 The JSON of ``solve`` is checked for being self-sufficient: the trajectory is rebuilt from it
 with scipy's BSpline alone, the boundary poses come from the TOML file itself, and the cost is
@@ -19,10 +19,11 @@ import pytest
 from scipy import integrate
 from scipy.interpolate import BSpline
 
-import models
-import solvers
-from harness import cli, report
-from models import problem as problems
+from lienewton import models, solvers
+from lienewton.dynamics.build import build
+from lienewton.harness import cli
+from lienewton.harness import output as report
+from lienewton.models import problem as problems
 
 REQUIRED_KEYS = {
     "schema", "problem", "solver", "converged", "status", "message", "iterations", "cost",
@@ -140,7 +141,7 @@ def test_solve_json_is_one_object_with_every_schema_key(capsys):
 
 def test_solve_json_converges_as_the_api_does(capsys):
     code, record = solve_json(capsys, "two_link", "--solver", "newton")
-    direct = solvers.minimize(problems.build(problems.load_problem("two_link")), "newton", tol=TOL)
+    direct = solvers.minimize(build(problems.load_problem("two_link")), "newton", tol=TOL)
     assert code == 0
     assert record["converged"] is True and record["status"] == "converged"
     assert record["message"] == solvers.Status.CONVERGED.message
@@ -275,7 +276,7 @@ def test_solve_json_keeps_stray_prints_off_stdout(capsys, monkeypatch):
 
 def test_solve_text_output_reports_the_run(capsys):
     code, out, err = run(capsys, "solve", "two_link", "--solver", "bfgs")
-    direct = solvers.minimize(problems.build(problems.load_problem("two_link")), "bfgs", tol=TOL)
+    direct = solvers.minimize(build(problems.load_problem("two_link")), "bfgs", tol=TOL)
     assert code == 0 and err == ""
     fields = dict(line.split(":", 1) for line in out.splitlines())
     fields = {k: v.strip() for k, v in fields.items()}
@@ -372,7 +373,7 @@ def test_compare_prints_a_row_per_solver(capsys):
     assert code == 0
     rows = parse_table(out)
     assert [r[0] for r in rows] == list(solvers.METHODS)
-    obj = problems.build(problems.load_problem("two_link"))
+    obj = build(problems.load_problem("two_link"))
     by_name = {r[0]: r for r in rows}
     for name, (_, nit, time_s, J, g, status) in by_name.items():
         assert int(nit) == 2
@@ -511,7 +512,7 @@ def test_dumps_is_strict_json():
 
 
 def test_solve_record_writes_non_finite_results_as_null():
-    obj = problems.build(problems.load_problem("two_link"))
+    obj = build(problems.load_problem("two_link"))
     good = solvers.minimize(obj, "newton", tol=TOL, max_iter=1)
     bad = dataclasses.replace(
         good, fun=math.inf, grad_norm=math.nan, best_fun=math.inf, status=solvers.Status.NON_FINITE
@@ -528,7 +529,7 @@ def test_solve_record_writes_non_finite_results_as_null():
 
 
 def test_format_comparison_aligns_columns_and_prints_non_finite():
-    obj = problems.build(problems.load_problem("two_link"))
+    obj = build(problems.load_problem("two_link"))
     r = solvers.minimize(obj, "newton", tol=TOL, max_iter=1)
     nan = dataclasses.replace(r, fun=math.nan, grad_norm=math.inf)
     text = report.format_comparison([("newton", r), ("a_long_method_name", nan)])

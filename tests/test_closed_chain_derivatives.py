@@ -18,15 +18,18 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from loopmodels import closed_problem, fivebar_xml, fourbar_xml, grashof
+from oracles import ReferenceClosedChain, ReferenceLoopDerivatives, accelerations, solve_loops
 from test_objective import _check_derivatives
 
-import models
-from dynamics.actuation import Split
-from dynamics.closed_chain import ClosedChainTorques
-from dynamics.loop_kernel import implicit_taylor_fast
-from dynamics.loop_taylor import LoopDerivatives, implicit_taylor, residual_taylor
-from dynamics.loops import LoopClosure, kinematics
-from models.problem import build, load_problem
+from lienewton import models
+from lienewton.dynamics.actuation import Split
+from lienewton.dynamics.build import build
+from lienewton.dynamics.closed_chain import ClosedChainTorques
+from lienewton.dynamics.loop_kernel import implicit_taylor_fast
+from lienewton.dynamics.loop_reference import implicit_taylor, residual_taylor
+from lienewton.dynamics.loop_taylor import LoopDerivatives
+from lienewton.dynamics.loops import LoopClosure, kinematics
+from lienewton.models.problem import load_problem
 from randmodels import assert_rel
 
 
@@ -114,7 +117,7 @@ def test_implicit_derivatives_against_central_differences(name):
     assert_rel(D4, f4, 1e-7, atol=1e-9)
     # D²q[ẏ, ẏ] is the γ of q̈ = G ÿ + γ
     qd, G2 = lc.velocities(q, yd)
-    gamma = lc.accelerations(q, qd, np.zeros_like(yd), G2)
+    gamma = accelerations(lc, q, qd, np.zeros_like(yd), G2)
     assert_rel(np.einsum("tnab,ta,tb->tn", D2, yd, yd), gamma, 1e-12)
 
 
@@ -144,11 +147,11 @@ def test_compiled_kernels_match_the_numpy_reference(name):
     assert_rel(implicit_taylor_fast(lc, q, G, Ji, dirs, 4), ref, 1e-13)
     # the loop solve: sequential continuation and all-at-once, compiled vs numpy
     y = q[:, lc.independent]
-    assert_rel(lc.solve(y), lc.solve(y, fast=False), 0, atol=1e-12)
+    assert_rel(lc.solve(y), solve_loops(lc, y), 0, atol=1e-12)
     w0 = q[:, lc.dependent] + 1e-3
-    assert_rel(lc.solve(y, w0=w0), lc.solve(y, w0=w0, fast=False), 0, atol=1e-12)
+    assert_rel(lc.solve(y, w0=w0), solve_loops(lc, y, w0=w0), 0, atol=1e-12)
     # the multithreaded kernel: same coefficients, sample blocks on two threads
-    import dynamics.loop_kernel as lk
+    import lienewton.dynamics.loop_kernel as lk
 
     comp = lc.compiled()
     saved = lk.MIN_PAIRS_PER_THREAD, comp.threads
@@ -157,7 +160,7 @@ def test_compiled_kernels_match_the_numpy_reference(name):
         assert_rel(implicit_taylor_fast(lc, q, G, Ji, dirs, 4), ref, 1e-13)
     finally:
         lk.MIN_PAIRS_PER_THREAD, comp.threads = saved
-    slow = LoopDerivatives(lc, fast=False)
+    slow = ReferenceLoopDerivatives(lc)
     for a, b in zip(LoopDerivatives(lc).derivatives(q, y, G, Ji, 2),
                     slow.derivatives(q, y, G, Ji, 2), strict=True):  # fmt: skip
         assert_rel(a, b, 1e-12)
@@ -293,7 +296,7 @@ def test_stage_fast_path_matches_the_reference_path(name):
     act = [a.joint for a in model.actuators]
     w = rng.uniform(0.5, 2, len(act))
     fast = ClosedChainTorques(model, lc, act, w, ext)
-    slow = ClosedChainTorques(model, lc, act, w, ext, fast=False)
+    slow = ReferenceClosedChain(model, lc, act, w, ext)
     q, yd = _near_ref(lc, 5, rng)
     z = (q[:, lc.independent], yd, rng.uniform(-1, 1, yd.shape))
     lam = rng.standard_normal((5, len(act)))

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 from loopmodels import check_forces, check_kinematics, closed_problem, fivebar_xml, fourbar_xml
 
-from models.errors import ProblemError
-from models.problem import build, load_problem
-from solvers import minimize
+from lienewton.dynamics.build import build
+from lienewton.models.errors import ProblemError
+from lienewton.models.problem import load_problem
+from lienewton.solvers import minimize
 
 _SOLVED: dict = {}
 
@@ -193,8 +194,8 @@ def test_independent_set_is_chosen_among_the_motors_when_not_named(tmp_path):
     best-conditioned J_w at the reference pose."""
     import itertools
 
-    import models
-    from dynamics.loops import LoopClosure
+    from lienewton import models
+    from lienewton.dynamics.loops import LoopClosure
 
     obj = _fourbar_problem(tmp_path, independent=None)
     assert obj.joint_names == ("crank",)

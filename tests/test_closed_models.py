@@ -1,7 +1,7 @@
 """The closed-chain case-study models (Lee et al. 2005, sections VI-B and VI-C).
 
 Checked with MuJoCo alone (plus numpy/scipy): the project's dynamics and
-solvers are not imported.  ``models.load_mjcf`` is used only to show that
+solvers are not imported.  ``lienewton.models.load_mjcf`` is used only to show that
 the loader accepts the files and reads their loops and motors.
 
 For both models: the loops close at the ``start`` keyframe; the number of
@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from models import load_mjcf
+from lienewton.models import load_mjcf
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 SAMPLES = 50  # points along the straight-line motion (start and end included)

@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dynamics import compiled
-from models.errors import InputError
+from lienewton.dynamics import compiled
+from lienewton.models.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 # Steepest descent is stopped by its iteration limit or by the budget, whichever comes first on
@@ -34,7 +34,7 @@ def _env(cache: Path, **extra: str) -> dict[str, str]:
 
 def _paper(out: Path, cache: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "harness", "paper", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "lienewton", "paper", "--quick", "--out", str(out)],
         cwd=ROOT, env=_env(cache), capture_output=True, text=True, timeout=1800,
     )  # fmt: skip
 
@@ -73,13 +73,16 @@ def test_one_specialisation_per_kernel_and_no_parallel_variant(cold_and_warm):
     """After the warm-up, solving every paper problem compiles nothing more, on one thread."""
     cache = cold_and_warm[4]
     script = """
-import dynamics.assembly as a, dynamics.fast as f, dynamics.loop_kernel as lk
-from dynamics import compiled
-from models import problem as problems
-import solvers
-compiled.warm_up()
+import lienewton.dynamics.assembly as a
+import lienewton.dynamics.fast_kernel as f
+import lienewton.dynamics.loop_kernel as lk
+from lienewton.dynamics import warmup
+from lienewton.dynamics.build import build
+from lienewton.models import problem as problems
+from lienewton import solvers
+warmup.warm_up()
 for name in ("two_link", "closed_chain", "rower"):
-    obj = problems.build(problems.load_problem(name))
+    obj = build(problems.load_problem(name))
     obj.fun(obj.x0); obj.grad(obj.x0); obj.hess(obj.x0)
     solvers.minimize(obj, method="newton", max_iter=2)
 for d in (f._batch_serial, lk._newton_samples, lk._zero_order, lk._taylor, a.assemble):
@@ -98,7 +101,7 @@ for d in (f._batch_parallel, lk._taylor_chunks):
 
 
 def test_cache_folder_defaults_per_user_and_respects_the_user(tmp_path):
-    script = "import os, dynamics, numba; print(os.environ['NUMBA_CACHE_DIR']); " \
+    script = "import os, lienewton.dynamics, numba; print(os.environ['NUMBA_CACHE_DIR']); " \
              "print(numba.config.CACHE_DIR)"  # fmt: skip
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["XDG_CACHE_HOME"] = str(tmp_path / "xdg")
@@ -116,15 +119,15 @@ def test_cache_folder_defaults_per_user_and_respects_the_user(tmp_path):
 
 
 def test_help_imports_no_numba():
-    script = "import sys; from harness import cli; code = cli.main(['--help']); " \
-             "print(code, 'numba' in sys.modules, 'dynamics.fast' in sys.modules)"  # fmt: skip
+    script = ("import sys; from lienewton.harness import cli; code = cli.main(['--help']); "
+              "print(code, 'numba' in sys.modules, 'lienewton.dynamics.fast' in sys.modules)")
     run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
                          text=True, timeout=300, check=True)  # fmt: skip
     assert run.stdout.split()[-3:] == ["0", "False", "False"]
 
 
 def test_threads_default_to_one_and_follow_the_environment(monkeypatch):
-    from dynamics import fast
+    from lienewton.dynamics import fast
 
     monkeypatch.delenv(compiled.THREADS_ENV, raising=False)
     assert compiled.default_threads() == 1
@@ -145,7 +148,7 @@ def test_threads_default_to_one_and_follow_the_environment(monkeypatch):
 
 
 def test_small_lu_solve_matches_numpy():
-    from dynamics.loop_kernel import _lu_solve
+    from lienewton.dynamics.loop_kernel import _lu_solve
 
     rng = np.random.default_rng(7)
     for r in (1, 2, 3, 5):

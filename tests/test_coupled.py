@@ -22,15 +22,16 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from test_closed_chain_derivatives import _bundled, _check_stage, _near_ref
 
-import models
-from dynamics import fast
-from dynamics.closed_chain import ClosedChainTorques
-from dynamics.coupled import CoupledTreeTorques, LinearCouplings
-from dynamics.objective import TreeTorques
-from models.chains import chain_xml
-from models.errors import ProblemError
-from models.model import Coupling
-from models.problem import build, load_problem
+from lienewton import models
+from lienewton.dynamics import fast
+from lienewton.dynamics.build import build
+from lienewton.dynamics.closed_chain import ClosedChainTorques
+from lienewton.dynamics.coupled import CoupledTreeTorques, LinearCouplings
+from lienewton.dynamics.objective import TreeTorques
+from lienewton.models.chains import chain_xml
+from lienewton.models.errors import ProblemError
+from lienewton.models.model import Coupling
+from lienewton.models.problem import load_problem
 from randmodels import assert_rel, tree_spec
 
 # -- random couplings and moment matrices ---------------------------------------------

@@ -23,8 +23,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import dynamics
-import models
+from lienewton import dynamics, models
 from randmodels import assert_rel, chain_xml, frob, model_and_states, random_states
 
 SLOW = settings(suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

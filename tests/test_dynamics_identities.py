@@ -17,7 +17,7 @@ Tolerances (per sample, ‖A − B‖_F ≤ rtol·‖B‖_F + atol, ``assert_rel
 1e-9 against MuJoCo; 1e-12 for exact symmetries of one computed array;
 blocks that must vanish are ≤ 1e-12·‖H‖_F; identities that subtract τ
 values use atol = 1e-12·(1 + ‖τ‖) for the cancellation round-off.
-Fast path vs ``dynamics.reference``: 1e-10 relative.
+Fast path vs ``lienewton.dynamics.reference``: 1e-10 relative.
 """
 
 from __future__ import annotations
@@ -28,8 +28,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import dynamics
-import models
+from lienewton import dynamics, models
 from randmodels import (
     assert_rel,
     frob,
@@ -207,7 +206,7 @@ def test_contraction_symmetric(case, seed):
 @SLOW
 @given(model_and_states(), st.integers(0, 2**32 - 1))
 def test_fast_matches_reference_first_order(case, seed):
-    from dynamics import reference
+    from lienewton.dynamics import reference
 
     xml, n, (q, qd, qdd) = case
     model = _load(xml)
@@ -235,7 +234,7 @@ def test_fast_matches_reference_first_order(case, seed):
 @TENSOR
 @given(model_and_states(**SMALL), st.integers(0, 2**32 - 1))
 def test_fast_matches_reference_second_order(case, seed):
-    from dynamics import reference
+    from lienewton.dynamics import reference
 
     xml, n, (q, qd, qdd) = case
     model = _load(xml)

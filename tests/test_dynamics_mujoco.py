@@ -4,7 +4,7 @@ Oracle: for a model with contacts and limits disabled, MuJoCo's
 ``mj_inverse`` returns ``qfrc_inverse = M(q) q̈ + qfrc_bias(q, q̇) −
 qfrc_passive(q, q̇)`` where M includes the joint armature and qfrc_passive =
 −damping·q̇ − stiffness·(q − springref).  That is exactly the contract of
-``dynamics.inverse_dynamics`` (with ``tau_ext = 0``), so the two must agree
+``lienewton.dynamics.inverse_dynamics`` (with ``tau_ext = 0``), so the two must agree
 to rounding.  MuJoCo and our model are loaded from the same XML string; q is
 MuJoCo's qpos (joint ``ref`` folded into the model).
 
@@ -26,9 +26,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import dynamics
-import models
-from models.errors import InputError, LieNewtonError, ModelError
+from lienewton import dynamics, models
+from lienewton.models.errors import InputError, LieNewtonError, ModelError
 from randmodels import (
     assert_rel,
     chain_xml,

@@ -63,8 +63,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import dynamics
-import models
+from lienewton import dynamics, models
 from randmodels import (
     TreeSpec,
     assert_rel,

@@ -12,8 +12,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import models
-from harness import cli, info_cmd, report_cmd
+from lienewton import models
+from lienewton.harness import cli, info_cmd, report_cmd
 
 BAD_XML = """<mujoco model="bad">
   <worldbody>
@@ -239,7 +239,7 @@ def test_report_usage_errors(tmp_path, argv, message):
 
 
 def test_parse_solvers_all_is_every_method():
-    import solvers
+    from lienewton import solvers
 
     assert report_cmd.parse_solvers("all") == list(solvers.METHODS)
     assert report_cmd.parse_solvers("bfgs, newton,bfgs") == ["bfgs", "newton"]

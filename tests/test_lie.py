@@ -1,4 +1,4 @@
-"""dynamics.lie against scipy's matrix exponential and the group identities."""
+"""lienewton.dynamics.lie against scipy's matrix exponential and the group identities."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import scipy.linalg
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dynamics import lie
+from lienewton.dynamics import lie
 from randmodels import assert_rel
 
 

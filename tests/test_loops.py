@@ -15,10 +15,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from loopmodels import fourbar_xml, grashof
+from oracles import accelerations
 
-import models
-from dynamics.loops import LoopClosure
-from models.errors import LoopClosureError, ProblemError
+from lienewton import models
+from lienewton.dynamics.loops import LoopClosure
+from lienewton.models.errors import LoopClosureError, ProblemError
 from randmodels import assert_rel
 
 
@@ -77,7 +78,7 @@ def _check_against_mujoco(model, lc, q, rng):
     d = lc.independent.size
     yd, ydd = rng.standard_normal((2, q.shape[0], d))
     qd, G = lc.velocities(q, yd)
-    qdd = lc.accelerations(q, qd, ydd, G)
+    qdd = accelerations(lc, q, qd, ydd, G)
     for t in range(q.shape[0]):
         J, pos = efc_J(q[t])
         assert np.abs(pos).max() <= 1e-10
@@ -131,7 +132,7 @@ def test_unreachable_pose_fails_with_the_sample_named():
 @pytest.mark.parametrize("name, dof", [("closed_chain", 3), ("rower", 5)])
 def test_bundled_closed_chains_close_along_the_straight_line_motion(name, dof):
     """The problem files' independent sets: DOF, closure to 1e-13 and J_w conditioning."""
-    from models.problem import load_problem
+    from lienewton.models.problem import load_problem
 
     p = load_problem(name)
     model = models.load_mjcf(p.mjcf)

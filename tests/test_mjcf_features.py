@@ -1,4 +1,4 @@
-"""What ``models.load_mjcf`` reads of real robot files, checked against MuJoCo itself.
+"""What ``lienewton.models.load_mjcf`` reads of real robot files, checked against MuJoCo itself.
 
 Actuators (joint and fixed-tendon transmissions, motor/position/velocity/general affine
 laws): moment arms = MuJoCo's ``actuator_moment``, forces = ``actuator_force``.  Fixed
@@ -20,9 +20,9 @@ import pytest
 from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
 
-import models
-from models.errors import ModelError
-from models.mjcf import IGNORABLE, Finding, compile_source, diagnose, load_mjcf
+from lienewton import models
+from lienewton.models.errors import ModelError
+from lienewton.models.mjcf import IGNORABLE, Finding, compile_source, diagnose, load_mjcf
 
 _IN = '<inertial pos="0.1 0 0" mass="1" diaginertia="0.01 0.02 0.03"/>'
 
@@ -308,7 +308,7 @@ unit = st.floats(-1, 1, allow_nan=False)
     ref=st.tuples(*[st.floats(-60, 60)] * 3),
 )
 def test_site_equalities_close_where_mujoco_does(kind, lengths, site_pos, site_quat, base, ref):
-    from dynamics.loops import LoopClosure
+    from lienewton.dynamics.loops import LoopClosure
 
     xml = _linkage(lengths, np.array(site_pos), _quat(np.array(site_quat)), base, kind, ref)
     model = load_mjcf(xml)
@@ -363,7 +363,7 @@ def test_site_weld_rotation_error_vanishes_only_with_mujoco():
         "weld",
         (10, -20, 30),
     )
-    from dynamics.loops import LoopClosure
+    from lienewton.dynamics.loops import LoopClosure
 
     model = load_mjcf(xml)
     loops = LoopClosure(model, None, model.qpos0)

@@ -8,9 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
-import dynamics
-import models
-from models import ModelError
+from lienewton import dynamics, models
+from lienewton.models import ModelError
 from randmodels import assert_rel
 
 

@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+from oracles import use_compiled_assembly, use_numpy_assembly
 
-import models
-from dynamics.bspline import ClampedBSpline, gauss_legendre
-from dynamics.objective import TorqueCost, TrajectoryObjective, TreeTorques
-from models.problem import build, load_problem
+from lienewton import models
+from lienewton.dynamics.bspline import ClampedBSpline, gauss_legendre
+from lienewton.dynamics.build import build
+from lienewton.dynamics.objective import TorqueCost, TrajectoryObjective, TreeTorques
+from lienewton.models.problem import load_problem
 from randmodels import assert_rel, tree_xml
 
 H_GRAD = 1e-6  # central-difference step for ∇J from J
@@ -113,7 +115,7 @@ def test_boundary_conditions_hold_to_machine_precision(two_link):
 
 def test_default_quadrature_error_below_1e8_and_converging(two_link):
     """Checked at the optimum of the default rule, where an optimiser exploits its error."""
-    import solvers
+    from lienewton import solvers
 
     x = solvers.minimize(two_link, method="newton", tol=1e-8).x
     exact = build(two_link.problem.replace(points_per_span=40)).fun(x)
@@ -142,7 +144,7 @@ def _slide_objective(m_ctrl, mass=2.0, dq=0.7, t_f=1.3):
 @pytest.mark.parametrize("method", ["steepest_descent", "newton", "bfgs", "fd_newton", "fd_bfgs"])
 def test_known_answer_slide_joint(method):
     """τ = m q̈; every clamped cubic space holds q0 + Δq(3s² − 2s³): J* = 12 m²Δq²/t_f³."""
-    import solvers
+    from lienewton import solvers
 
     obj, J_star = _slide_objective(8)
     res = solvers.minimize(obj, method=method, tol=1e-6, criterion="relative", max_iter=5000)
@@ -151,7 +153,7 @@ def test_known_answer_slide_joint(method):
 
 
 def test_knot_insertion_never_raises_the_optimum(two_link):
-    import solvers
+    from lienewton import solvers
 
     J = []
     for m in (5, 9, 17):  # 2, 6, 14 spans: each halves every span of the previous one
@@ -164,7 +166,7 @@ def test_knot_insertion_never_raises_the_optimum(two_link):
 def test_banded_newton_step_equals_dense_solve(two_link):
     import scipy.linalg
 
-    import solvers
+    from lienewton import solvers
 
     x = solvers.minimize(two_link, method="newton").x  # ∇²J is positive definite here
     _, g, H = two_link.hess(x)
@@ -176,7 +178,7 @@ def test_banded_newton_step_equals_dense_solve(two_link):
 
 def test_terminal_penalty_derivatives_and_limit(two_link):
     """Φ = ρ_q‖q(t_f) − q_f‖² + ρ_v‖q̇(t_f)‖² with a free end (eq. 2)."""
-    import solvers
+    from lienewton import solvers
 
     soft = build(two_link.problem.replace(terminal=(50.0, 5.0)))
     assert soft.n == two_link.n + 2 * soft.d and soft.n_fixed_end == 0
@@ -197,7 +199,7 @@ def test_terminal_penalty_derivatives_and_limit(two_link):
 
 def test_single_pass_weighted_second_order_equals_two_passes(two_link):
     """λ = 2Wτ computed inside the kernel equals the explicit two-pass route."""
-    from dynamics import fast
+    from lienewton.dynamics import fast
 
     rng = np.random.default_rng(4)
     q, qd, qdd = rng.standard_normal((3, 40, 2))
@@ -223,12 +225,12 @@ def test_single_pass_weighted_second_order_equals_two_passes(two_link):
 )
 @pytest.mark.parametrize("gauss_newton", [False, True])
 def test_compiled_assembly_equals_the_plain_numpy_path(name, changes, gauss_newton):
-    """dynamics.assembly gives the plain path's J, ∇J and band to rounding."""
+    """lienewton.dynamics.assembly gives the plain path's J, ∇J and band to rounding."""
     obj = build(load_problem(name).replace(**changes))
     x = obj.x0 + 0.01 * np.random.default_rng(5).standard_normal(obj.n)
-    obj.fast_assembly = False
+    use_numpy_assembly(obj)
     J0, g0, H0 = obj.hess(x, gauss_newton=gauss_newton)
-    obj.fast_assembly = True
+    use_compiled_assembly(obj)
     J1, g1, H1 = obj.hess(x, gauss_newton=gauss_newton)
     assert J1 == J0
     assert_rel(g1, g0, 1e-13, atol=1e-13 * np.abs(g0).max(), batched=False, what="∇J")

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 import tomllib
+import zipfile
 from pathlib import Path
 
 import pytest
 
-import models
-from models.errors import ModelError
+from lienewton import models
+from lienewton.models.errors import ModelError
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("dynamics", "models", "solvers", "harness")
@@ -55,22 +59,71 @@ def test_project_metadata(pyproject):
 
 
 def test_console_script_declared(pyproject):
-    assert pyproject["project"]["scripts"] == {"lienewton": "harness.cli:main"}
+    assert pyproject["project"]["scripts"] == {"lienewton": "lienewton.harness.cli:main"}
 
 
 def test_package_data_includes_models_xml_and_toml(pyproject):
-    patterns = pyproject["tool"]["setuptools"]["package-data"]["models"]
+    patterns = pyproject["tool"]["setuptools"]["package-data"]["lienewton.models"]
     assert "*.xml" in patterns
     assert "*.toml" in patterns
     assert "**/*.xml" in patterns
     assert "**/*.toml" in patterns
 
 
-def test_top_level_packages_exist_and_are_found(pyproject):
-    include = pyproject["tool"]["setuptools"]["packages"]["find"]["include"]
+def test_one_import_name_over_the_top_level_folders(pyproject):
+    """Only ``lienewton`` is installed; its layers are the repository's top-level folders."""
+    tool = pyproject["tool"]["setuptools"]
+    assert tool["packages"] == ["lienewton", *(f"lienewton.{pkg}" for pkg in PACKAGES)]
+    assert tool["package-dir"] == {"lienewton": "lienewton"} | {
+        f"lienewton.{pkg}": pkg for pkg in PACKAGES
+    }
     for pkg in PACKAGES:
         assert (ROOT / pkg / "__init__.py").is_file(), pkg
-        assert f"{pkg}*" in include
+    assert (ROOT / "lienewton" / "__main__.py").is_file()
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
+                    "--disable-pip-version-check", "-w", str(out), str(ROOT)],
+                   check=True, capture_output=True, timeout=600)  # fmt: skip
+    (whl,) = out.glob("lienewton-*.whl")
+    return whl
+
+
+def test_the_wheel_installs_only_lienewton(wheel):
+    with zipfile.ZipFile(wheel) as z:
+        names = z.namelist()
+        (top,) = [n for n in names if n.endswith(".dist-info/top_level.txt")]
+        assert z.read(top).decode().split() == ["lienewton"]
+    assert {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")} == {
+        "lienewton"
+    }
+    for pkg in PACKAGES:
+        assert f"lienewton/{pkg}/__init__.py" in names
+    assert "lienewton/models/two_link.xml" in names
+    assert "lienewton/models/robots/arx5.toml" in names
+
+
+def test_a_regular_install_runs(wheel, tmp_path):
+    """The wheel unpacked on its own (not the editable checkout) imports, finds its bundled
+    files and runs ``python -m lienewton``, from a folder outside the repository."""
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                    "--disable-pip-version-check", "--target", str(target), str(wheel)],
+                   check=True, capture_output=True, timeout=600)  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    script = ("import lienewton.models as m; print(m.__file__); "
+              "print(m.bundled_path('two_link').is_file())")
+    run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300, check=True)  # fmt: skip
+    path, found = run.stdout.split()
+    assert Path(path).is_relative_to(target) and found == "True"
+    run = subprocess.run([sys.executable, "-m", "lienewton", "--version"], cwd=tmp_path,
+                         env=env, capture_output=True, text=True, timeout=300,
+                         check=True)  # fmt: skip
+    assert run.stdout.startswith("lienewton ")
 
 
 def test_bundled_path_unknown_name_lists_available(monkeypatch, tmp_path):

@@ -9,7 +9,7 @@ import math
 import pandas as pd
 import pytest
 
-from harness import cli, paper_cmd
+from lienewton.harness import cli, paper_cmd
 
 NEWTON_J = 62.5222879  # the two-link optimum (README, tests/test_two_link.py)
 

@@ -8,9 +8,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from models import bundled_path, load_mjcf
-from models.errors import ProblemError
-from models.problem import build, bundled_problems, load_problem
+from lienewton.dynamics.build import build
+from lienewton.models import bundled_path, load_mjcf
+from lienewton.models.errors import ProblemError
+from lienewton.models.problem import bundled_problems, load_problem
 
 GOOD = """
 name = "lift"

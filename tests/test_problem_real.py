@@ -9,10 +9,11 @@ import mujoco
 import numpy as np
 import pytest
 
-import solvers
-from dynamics.objective import TreeTorques
-from models.errors import ProblemError
-from models.problem import build, load_problem
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.dynamics.objective import TreeTorques
+from lienewton.models.errors import ProblemError
+from lienewton.models.problem import load_problem
 
 # A 3-joint arm: shoulder (motor, gear 2, ctrlrange ±10), elbow (position servo kp 50 with an
 # asymmetric forcerange), a finger slide that nothing drives, a second finger coupled to it.

@@ -20,9 +20,10 @@ def test_readme_python_example_runs():
 
 def test_readme_closed_chain_example_solves_and_validates(tmp_path):
     """The worked four-bar: its MJCF and TOML blocks, written as files, solve and replay."""
-    from harness import validate
-    from models.problem import build, load_problem
-    from solvers import minimize
+    from lienewton.dynamics.build import build
+    from lienewton.harness import validate
+    from lienewton.models.problem import load_problem
+    from lienewton.solvers import minimize
 
     text = README.read_text()
     section = text.split("### Worked example: a four-bar linkage", 1)[1].split("\n## ", 1)[0]
@@ -47,7 +48,7 @@ def test_readme_own_robot_walkthrough(tmp_path, capsys):
 
     import pytest
 
-    from harness.cli import main
+    from lienewton.harness.cli import main
 
     try:
         importlib.metadata.distribution("robosuite-models")

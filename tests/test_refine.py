@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline, insert
 
-from dynamics.bspline import ClampedBSpline
-from harness import cli, refine
-from models import problem as problems
-from models.errors import ProblemError
+from lienewton.dynamics.bspline import ClampedBSpline
+from lienewton.dynamics.build import build
+from lienewton.harness import cli, refine
+from lienewton.models import problem as problems
+from lienewton.models.errors import ProblemError
 
 TIMES = np.linspace(0.0, 1.0, 2001)
 
@@ -97,7 +98,7 @@ def two_link():
 def test_warm_start_reproduces_the_coarse_motion(two_link, variant):
     changes = {"plain": {}, "fix_acceleration": {"fix_acceleration": True},
                "terminal": {"terminal": (1e4, 1e2)}}[variant]  # fmt: skip
-    obj = problems.build(two_link.replace(**changes))
+    obj = build(two_link.replace(**changes))
     rng = np.random.default_rng(3)
     x = obj.x0 + 0.1 * rng.normal(size=obj.n)
     fine, xw = refine.halved_objective(obj, x)
@@ -111,7 +112,7 @@ def test_warm_start_reproduces_the_coarse_motion(two_link, variant):
 
 
 def test_initial_guess_is_replaced_by_the_warm_start(two_link):
-    obj = problems.build(two_link.replace(initial_guess={
+    obj = build(two_link.replace(initial_guess={
         "shoulder": [-80.0, -60.0, -40.0, -20.0, -10.0],
         "elbow": [10.0, 30.0, 50.0, 70.0, 80.0]}))  # fmt: skip
     fine, xw = refine.halved_objective(obj, obj.x0)
@@ -156,9 +157,9 @@ def test_limits_end_the_refinement_without_claiming_convergence(two_link):
 
 
 def test_a_given_coarse_result_is_not_solved_again(two_link):
-    import solvers
+    from lienewton import solvers
 
-    obj = problems.build(two_link)
+    obj = build(two_link)
     r = solvers.minimize(obj, "newton", tol=1e-2)
     ref = refine.refine(obj, rtol=1e-3, coarse=r)
     assert ref.levels[0].result is r and ref.converged
@@ -224,10 +225,10 @@ def test_cli_refine_errors_name_the_option(capsys):
 def test_paper_states_the_gap_of_the_bundled_resolution(two_link):
     from types import SimpleNamespace
 
-    import solvers
-    from harness import paper_cmd
+    from lienewton import solvers
+    from lienewton.harness import paper_cmd
 
-    obj = problems.build(two_link)
+    obj = build(two_link)
     r = solvers.minimize(obj, "newton", tol=1e-2)
     writer = SimpleNamespace(problems=[
         SimpleNamespace(name="two_link", solved=True, obj=obj, runs=[("newton", r)]),

@@ -8,10 +8,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import solvers
-from harness import reports
-from harness.validate import validate
-from models.problem import build, load_problem
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.harness import reports
+from lienewton.harness.validate import validate
+from lienewton.models.problem import load_problem
 
 SOLVERS = ("newton", "bfgs")
 

@@ -24,11 +24,11 @@ import mujoco
 import numpy as np
 import pytest
 
-import dynamics
-import solvers
-from harness import validate as validation
-from models.mjcf import compile_source
-from models.problem import build, load_problem, robot_problems
+from lienewton import dynamics, solvers
+from lienewton.dynamics.build import build
+from lienewton.harness import validate as validation
+from lienewton.models.mjcf import compile_source
+from lienewton.models.problem import load_problem, robot_problems
 
 ROBOTS = {p.stem: p for p in robot_problems()}
 # the distribution that ships each robot (its problem's ``mjcf = "package:DIST/..."``)
@@ -153,12 +153,12 @@ def _panda_with_gripper_drive(tmp_path):
     (0, −kp, −kv)) and one on a fixed tendon over both fingers.  The gains and force ranges
     are this test's choice (arm kp 200 N·m/rad or 100 on the wrist, kv 20; fingers kp 100
     N/m, kv 10; forceranges ±87 N·m, ±12 on the wrist, ±70 N on the hand)."""
-    from models import mjcf
+    from lienewton.models import mjcf_compile
 
     _require("panda_urdf")
     src = str(load_problem(ROBOTS["panda_urdf"]).mjcf)
     spec = mujoco.MjSpec.from_file(src)
-    mjcf._strip_missing_meshes(spec, src)
+    mjcf_compile.strip_missing_meshes(spec, src)
     split = spec.add_tendon(name="split")
     split.wrap_joint("panda_finger_joint1", 0.5)
     split.wrap_joint("panda_finger_joint2", 0.5)

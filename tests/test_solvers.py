@@ -1,20 +1,25 @@
 """Every registered method on problems with known answers, and the statuses they report.
 
-The method list comes from the registry (``solvers.METHODS``), as scipy's test_optimize
+The method list comes from the registry (``lienewton.solvers.METHODS``), as scipy's test_optimize
 does, so a newly registered method is tested without editing this file.
 """
 
 from __future__ import annotations
 
 import io
+import os
+import platform
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-import solvers
-from solvers import METHODS, BandedHessian, Result, SolverError, Status
-from solvers.problems import BandedQuadratic, Rosenbrock
+from lienewton import solvers
+from lienewton.solvers import METHODS, BandedHessian, Result, SolverError, Status
+from lienewton.solvers.newton import newton
+from lienewton.solvers.problems import BandedQuadratic, Rosenbrock
 
 ALL = list(METHODS)
 ANALYTIC = [m for m in ALL if not m.startswith("fd_")]
@@ -34,15 +39,21 @@ N = 20
 # * fd_newton (was 25, 10979, 0, 26): now the Hessian from differences of the analytic
 #   gradient, 1 + 2N gradient calls per iterate instead of 1 + 2N + 4N² calls of f.
 # * fd_newton_f (new): f only, Hessian by N&W eq. 8.9, 1 + 2N + N(N + 1)/2 calls of f.
+# The quasi-Newton counts depend on which OpenBLAS kernel numpy's matrix-vector products
+# run (their summation order): measured with OPENBLAS_CORETYPE=Haswell (AVX2, the kernel an
+# AMD Zen gets) they are the first pair below, with SkylakeX (AVX-512, an Intel Xeon's
+# default) the second. The pins are the larger; the AVX2 pair is held exactly on x86 by
+# test_rosenbrock_counts_under_one_blas_kernel.
 PINNED_ROSENBROCK = {
     # method: (nit, nfev, ngev, nhev)
     "steepest_descent": (500, 510, 501, 0),  # stops at max_iter
     "newton": (25, 33, 0, 26),
-    "bfgs": (75, 0, 91, 0),
+    "bfgs": (75, 0, 94, 0),  # AVX2 (75, 0, 91, 0); AVX-512 (75, 0, 94, 0)
     "fd_newton": (25, 33, 546, 26),
     "fd_newton_f": (26, 2086, 0, 27),
-    "fd_bfgs": (120, 3087, 147, 0),
+    "fd_bfgs": (122, 5440, 259, 0),  # AVX2 (120, 3087, 147, 0); AVX-512 (122, 5440, 259, 0)
 }
+PINNED_ROSENBROCK_AVX2 = {"bfgs": (75, 0, 91, 0), "fd_bfgs": (120, 3087, 147, 0)}
 
 
 # Objectives that misbehave on purpose, wrapping a correct one.
@@ -178,8 +189,8 @@ def test_banded_newton_step_equals_dense_solve():
     dense = Wrapped(problem)
     dense.bandwidth = None
     dense.hess = lambda x, gauss_newton=False: (*problem.grad(x), problem.A.to_dense())
-    x_banded = solvers.newton(problem, max_iter=1).x
-    x_dense = solvers.newton(dense, max_iter=1).x
+    x_banded = newton(problem, max_iter=1).x
+    x_dense = newton(dense, max_iter=1).x
     x_ref = problem.x0 - np.linalg.solve(problem.A.to_dense(), problem.grad(problem.x0)[1])
     np.testing.assert_allclose(x_banded, x_ref, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(x_dense, x_ref, rtol=1e-12, atol=1e-15)
@@ -221,6 +232,26 @@ def test_rosenbrock_pinned_counts_do_not_increase(method):
     assert result.nfev <= nfev
     assert result.ngev <= ngev
     assert result.nhev <= nhev
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 OpenBLAS kernels")
+def test_rosenbrock_counts_under_one_blas_kernel():
+    """With numpy's OpenBLAS held to its AVX2 kernel, the quasi-Newton counts are those
+    measured (PINNED_ROSENBROCK_AVX2) on any x86 machine, so a regression cannot hide in the
+    spread between kernels."""
+    script = (
+        "from lienewton import solvers; from lienewton.solvers.problems import Rosenbrock\n"
+        "for m in ('bfgs', 'fd_bfgs'):\n"
+        "    r = solvers.minimize(Rosenbrock(10), m, tol=1e-8)\n"
+        "    print(m, r.nit, r.nfev, r.ngev, r.nhev)\n"
+    )
+    env = {**os.environ, "OPENBLAS_CORETYPE": "Haswell"}
+    run = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                         text=True, timeout=300, check=True)  # fmt: skip
+    for line in run.stdout.splitlines():
+        method, *counts = line.split()
+        pins = PINNED_ROSENBROCK_AVX2[method]
+        assert all(int(c) <= p for c, p in zip(counts, pins, strict=True)), line
 
 
 @pytest.mark.parametrize("method", ALL)

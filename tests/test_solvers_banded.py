@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from solvers import BandedHessian, SolverError, modified_cholesky
+from lienewton.solvers import BandedHessian, SolverError, modified_cholesky
 
 
 @st.composite

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-import solvers
-from solvers import (
+from lienewton import solvers
+from lienewton.solvers import (
     BandedHessian,
     FiniteDifferenceObjective,
     SolverError,
@@ -21,7 +21,7 @@ from solvers import (
     fd_hessian,
     fd_hessian_f,
 )
-from solvers.problems import BandedQuadratic, Rosenbrock
+from lienewton.solvers.problems import BandedQuadratic, Rosenbrock
 
 
 class Counting:
@@ -215,7 +215,8 @@ def test_grouped_fd_newton_matches_dense_with_fewer_calls():
 
 
 def test_fd_foils_agree_with_newton_on_the_two_link():
-    from models.problem import build, load_problem
+    from lienewton.dynamics.build import build
+    from lienewton.models.problem import load_problem
 
     obj = build(load_problem("two_link"))
     newton = solvers.minimize(obj, "newton", tol=1e-8)
@@ -228,7 +229,8 @@ def test_fd_foils_agree_with_newton_on_the_two_link():
 def test_fd_hessian_of_the_two_link_is_close_to_the_analytic_one():
     """The practitioner's foil: measured relative error 1.1e-11 (gradient differences) and
     9.8e-7 (function values, eq. 8.9) at x0."""
-    from models.problem import build, load_problem
+    from lienewton.dynamics.build import build
+    from lienewton.models.problem import load_problem
 
     obj = build(load_problem("two_link"))
     x = obj.x0

@@ -10,10 +10,11 @@ import time
 import numpy as np
 import pytest
 
-import solvers
-from models.problem import build, load_problem
-from solvers import Status
-from solvers.problems import Rosenbrock
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.models.problem import load_problem
+from lienewton.solvers import Status
+from lienewton.solvers.problems import Rosenbrock
 
 
 class Scaled:
@@ -59,7 +60,7 @@ def test_newton_iterates_do_not_depend_on_the_scale_of_j(c):
 
 
 def test_factorisations_are_counted(monkeypatch):
-    banded = importlib.import_module("solvers.banded")
+    banded = importlib.import_module("lienewton.solvers.banded")
     calls = []
     original = banded.BandedHessian.cholesky
 
@@ -124,8 +125,11 @@ BUNDLED = {
     "two_link": (62.52228788981478, 10, 49, 32),  # (9, 55, 67)
     "closed_chain": (92.42733224860616, 9, 43, 39),  # (9, 66, 49)
     "rower": (7626.791751720554, 30, 91, 133),  # (29, 339, 349)
-    "rower_ranges": (12529.083661240235, 30, 82, 103),  # (27, 130, 347)
+    "rower_ranges": (12529.083661240235, 30, 82, 108),  # (27, 130, 347)
 }
+# BFGS on rower_ranges: 101 iterations with numpy's OpenBLAS on its AVX2 kernel
+# (OPENBLAS_CORETYPE=Haswell, an AMD Zen's), 108 on AVX-512 (SkylakeX, an Intel Xeon's): the
+# products' summation order differs. The pin is the larger.
 
 
 @pytest.fixture(scope="module", params=list(BUNDLED))

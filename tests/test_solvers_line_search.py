@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from solvers import Status
-from solvers.bfgs import bfgs_direction, bfgs_update
-from solvers.bounds import Box
-from solvers.line_search import armijo_arc, strong_wolfe
-from solvers.problems import Rosenbrock
+from lienewton.solvers import Status
+from lienewton.solvers.bfgs import bfgs_direction, bfgs_update
+from lienewton.solvers.bounds import Box
+from lienewton.solvers.line_search import armijo_arc, strong_wolfe
+from lienewton.solvers.problems import Rosenbrock
 
 ROSEN = Rosenbrock(2)
 X0 = ROSEN.x0

@@ -1,7 +1,7 @@
 """``lienewton sweep``: grids run in-process, on a process pool and on Dask give the same rows.
 
 Rows are compared as CSV text with the timing columns (the last two, ``*_s``) cut off, so
-"identical" means byte-identical; costs are checked against direct ``solvers.minimize``
+"identical" means byte-identical; costs are checked against direct ``lienewton.solvers.minimize``
 calls. The kill tests start the sweep as a subprocess in its own session and kill the
 whole process group, pool workers included.
 """
@@ -25,11 +25,12 @@ import numpy as np
 import pytest
 from distributed import LocalCluster
 
-import solvers
-from harness import cli, sweep_record
-from harness import sweep as sweeps
-from models.errors import ProblemError
-from models.problem import build, load_problem
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.harness import cli, sweep_record
+from lienewton.harness import sweep as sweeps
+from lienewton.models.errors import ProblemError
+from lienewton.models.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 MAX_ITER = 25
@@ -177,7 +178,7 @@ def _default_sigint() -> None:
 
 def _start(sweep_file: Path, out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "harness", "sweep", str(sweep_file), "--out", str(out), *extra],
+        [sys.executable, "-m", "lienewton", "sweep", str(sweep_file), "--out", str(out), *extra],
         cwd=out.parent, env=_env(), start_new_session=True, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint,
     )  # fmt: skip
@@ -487,7 +488,7 @@ def test_resume_after_sigkill_midway_and_a_torn_last_line(slow_sweep, tmp_path):
     assert set(iteration_counts(out)) > set(ids_of(out))
     # sweep-report on the interrupted sweep: the runs so far.
     report = subprocess.run(
-        [sys.executable, "-m", "harness", "sweep-report", str(out)],
+        [sys.executable, "-m", "lienewton", "sweep-report", str(out)],
         cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert report.returncode == 0, report.stderr
@@ -495,7 +496,7 @@ def test_resume_after_sigkill_midway_and_a_torn_last_line(slow_sweep, tmp_path):
     assert f"{n_before} runs, 1 solvers, {n_before} complete problem instances" in summary
 
     done = subprocess.run(
-        [sys.executable, "-m", "harness", "sweep", str(sweep_file), "--out", str(out),
+        [sys.executable, "-m", "lienewton", "sweep", str(sweep_file), "--out", str(out),
          "--resume", "--workers", "2"],
         cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120,
     )  # fmt: skip

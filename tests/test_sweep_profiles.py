@@ -23,9 +23,9 @@ import math
 import numpy as np
 import pytest
 
-from harness import cli
-from harness import sweep as sweeps
-from harness import sweep_profiles as prof
+from lienewton.harness import cli
+from lienewton.harness import sweep as sweeps
+from lienewton.harness import sweep_profiles as prof
 
 INF = math.inf
 

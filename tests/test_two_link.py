@@ -10,8 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import solvers
-from models.problem import build, load_problem
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.models.problem import load_problem
 
 METHODS = list(solvers.METHODS)
 
@@ -51,7 +52,12 @@ def test_pinned_iteration_counts(two_link, method):
 def test_solvers_agree_at_tight_tolerance_and_the_optimum_is_strict(two_link):
     results = {m: solvers.minimize(two_link, method=m, tol=1e-8, max_iter=5000) for m in METHODS}
     converged = {m: r for m, r in results.items() if r.success}
-    assert {"newton", "bfgs", "fd_newton", "fd_newton_f", "fd_bfgs"} <= set(converged)
+    # fd_bfgs is not required to converge here: its central-difference gradient is 1.4e-8
+    # off at the optimum (‖∇J‖ 2e-12 there), more than tol, so whether it ever reads below
+    # 1e-8 is chance. Measured: converged with numpy's OpenBLAS on its AVX2 kernel,
+    # line_search_failed at the same J (to 1e-15) on AVX-512. The loop below still holds it
+    # to the common J and to never claiming convergence it did not reach.
+    assert {"newton", "bfgs", "fd_newton", "fd_newton_f"} <= set(converged)
     J = np.array([r.fun for r in converged.values()])
     assert np.ptp(J) <= 1e-6 * J.min()
     for r in results.values():

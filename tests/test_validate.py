@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-import solvers
-from harness.validate import replay, validate
-from models.problem import build, load_problem
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.harness.validate import replay, validate
+from lienewton.models.problem import load_problem
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +120,7 @@ def test_cli_validate_from_a_solve_json(tmp_path, capsys):
     and a PASS verdict exits 0."""
     import json
 
-    from harness.cli import main
+    from lienewton.harness.cli import main
 
     assert main(["solve", "two_link", "--solver", "newton", "--json"]) == 0
     record = capsys.readouterr().out
@@ -136,7 +137,7 @@ def test_cli_validate_from_a_solve_json(tmp_path, capsys):
 
 
 def test_cli_validate_rejects_a_file_that_is_not_a_result(tmp_path, capsys):
-    from harness.cli import main
+    from lienewton.harness.cli import main
 
     bad = tmp_path / "x.json"
     bad.write_text('{"problem": "two_link"}')

@@ -12,11 +12,13 @@ import mujoco
 import numpy as np
 import pytest
 
-import solvers
-from harness import validate as V
-from harness.cli import main
-from models import load_mjcf
-from models.problem import build, load_problem
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.harness import replay_model as RM
+from lienewton.harness import validate as V
+from lienewton.harness.cli import main
+from lienewton.models import load_mjcf
+from lienewton.models.problem import load_problem
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 TWO_LINK_XML = (MODELS / "two_link.xml").read_text()
@@ -199,7 +201,7 @@ def test_a_plan_replayed_on_a_heavier_model_fails(monkeypatch):
     x = solvers.minimize(obj, method="newton", tol=1e-8).x
     heavy = TWO_LINK_XML.replace('mass="1"', 'mass="1.01"')
     assert heavy.count('mass="1.01"') == 2
-    monkeypatch.setattr(V, "_compile", lambda _obj: mujoco.MjModel.from_xml_string(heavy))
+    monkeypatch.setattr(RM, "_compile", lambda _obj: mujoco.MjModel.from_xml_string(heavy))
     v = V.validate(obj, x)
     assert v.verdict == "fail"
     failed = {c.name: c for c in v.criteria if not c.passed}
@@ -227,7 +229,7 @@ def test_held_joint_stays_at_its_value_and_frictionloss_is_disabled():
     stub = SimpleNamespace(model=model, hold={"b": 0.2}, problem=SimpleNamespace(
         hold={"b": 0.2 * 180 / np.pi}, ignore=("frictionloss",)))  # fmt: skip
     from_file = SimpleNamespace(model=model, problem=stub.problem)
-    assert V._holds(from_file) == pytest.approx(V._holds(stub), rel=1e-15)
+    assert RM._holds(from_file) == pytest.approx(RM._holds(stub), rel=1e-15)
     m, notes = V._mujoco_model(stub, 2e-3)
     assert m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS)
     assert m.neq == 1 and tuple(m.eq_solref[0]) == (4e-3, 1.0)

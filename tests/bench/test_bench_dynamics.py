@@ -22,9 +22,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import dynamics
-import models
-from harness.bench import pinocchio_derivatives
+from lienewton import dynamics, models
+from lienewton.harness.bench_pinocchio import pinocchio_derivatives
 from randmodels import chain_xml
 
 pin = pytest.importorskip("pinocchio")

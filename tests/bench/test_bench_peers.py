@@ -10,13 +10,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import dynamics
-import models
-import solvers
-from harness import casadi_peer
-from harness.bench import pinocchio_derivatives
-from models.chains import chain_xml
-from models.problem import build, load_problem
+from lienewton import dynamics, models, solvers
+from lienewton.dynamics.build import build
+from lienewton.harness import casadi_peer
+from lienewton.harness.bench_casadi import OURS_TOL
+from lienewton.harness.bench_pinocchio import pinocchio_derivatives
+from lienewton.models.chains import chain_xml
+from lienewton.models.problem import load_problem
 
 ca = pytest.importorskip("casadi")
 pin = pytest.importorskip("pinocchio")
@@ -27,7 +27,8 @@ T = 256
 @pytest.fixture(scope="module")
 def two_link():
     obj = build(load_problem("two_link"), threads=1)
-    ref = solvers.minimize(obj, method="newton")
+    # both sides at the tolerances of `lienewton bench`, where their J agree to 1e-8
+    ref = solvers.minimize(obj, method="newton", tol=OURS_TOL)
     peer = casadi_peer.solve(obj)
     assert peer.cost == pytest.approx(ref.fun, rel=1e-6)
     return obj, ref, peer
@@ -47,7 +48,7 @@ def test_casadi_solve(benchmark, two_link):
 def test_ours_newton_solve(benchmark, two_link):
     obj, ref, _ = two_link
     benchmark.extra_info["baseline"] = "test_casadi_solve"
-    res = benchmark(solvers.minimize, obj, method="newton")
+    res = benchmark(solvers.minimize, obj, method="newton", tol=OURS_TOL)
     assert res.success and res.fun == pytest.approx(ref.fun, rel=1e-12)
 
 

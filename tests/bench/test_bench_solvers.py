@@ -11,9 +11,10 @@ from __future__ import annotations
 import pytest
 import scipy.optimize
 
-import solvers
-from harness.bench import bound_violation, scipy_bounds
-from models.problem import build, load_problem
+from lienewton import solvers
+from lienewton.dynamics.build import build
+from lienewton.harness.bench_foils import bound_violation, scipy_bounds
+from lienewton.models.problem import load_problem
 
 GROUP = "two-link solve, |g| < 1e-2"
 

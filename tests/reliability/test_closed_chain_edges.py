@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from loopmodels import closed_problem, fourbar_xml
 
-from solvers import METHODS, Status, minimize
+from lienewton.solvers import METHODS, Status, minimize
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import pytest
 
-from harness import sweep as sweeps
-from models import bundled_path
-from models.errors import ProblemError
-from models.problem import load_problem
+from lienewton.harness import sweep as sweeps
+from lienewton.models import bundled_path
+from lienewton.models.errors import ProblemError
+from lienewton.models.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[2]
 PROBLEM = bundled_path("two_link").with_suffix(".toml").read_text()
@@ -86,7 +86,7 @@ def test_sweep_entries_resolve_against_the_sweep_file(tmp_path, monkeypatch):
 WRITER = textwrap.dedent("""
     import sys, time
     from pathlib import Path
-    from harness.reports import atomic_write
+    from lienewton.harness.reports import atomic_write
 
     def slow(tmp):
         with open(tmp, "w") as f:

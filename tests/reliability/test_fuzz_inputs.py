@@ -14,9 +14,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from models import bundled_path, load_mjcf
-from models.errors import LieNewtonError
-from models.problem import build, load_problem, parse_problem
+from lienewton.dynamics.build import build
+from lienewton.models import bundled_path, load_mjcf
+from lienewton.models.errors import LieNewtonError
+from lienewton.models.problem import load_problem, parse_problem
 
 TWO_LINK = tomllib.loads(bundled_path("two_link").with_suffix(".toml").read_text())
 KEYS = ["name", "mjcf", "t_f", "start", "end", "spline", "quadrature", "cost", "bounds",

@@ -20,10 +20,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from loopmodels import fourbar_xml
 
-from harness import sweep as sweeps
-from models import bundled_path
-from models.errors import LieNewtonError, ProblemError
-from models.problem import build, parse_problem
+from lienewton.dynamics.build import build
+from lienewton.harness import sweep as sweeps
+from lienewton.models import bundled_path
+from lienewton.models.errors import LieNewtonError, ProblemError
+from lienewton.models.problem import parse_problem
 
 ROOT = Path(__file__).resolve().parents[2]
 SWEEP_FILE = ROOT / "models" / "sweeps" / "two_link_grid.toml"

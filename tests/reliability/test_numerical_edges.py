@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 from loopmodels import closed_problem, fourbar_xml
 
-import solvers
-from dynamics.bspline import ClampedBSpline
-from models.errors import ProblemError
-from models.problem import build, load_problem
-from solvers import METHODS, BandedHessian, Status
-from solvers.problems import BandedQuadratic
+from lienewton import solvers
+from lienewton.dynamics.bspline import ClampedBSpline
+from lienewton.dynamics.build import build
+from lienewton.models.errors import ProblemError
+from lienewton.models.problem import load_problem
+from lienewton.solvers import METHODS, BandedHessian, Status
+from lienewton.solvers.problems import BandedQuadratic
 
 ALL = list(METHODS)
 FD = [m for m in ALL if m.startswith("fd_")]

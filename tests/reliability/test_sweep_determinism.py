@@ -19,8 +19,8 @@ import dask
 import pytest
 from distributed import LocalCluster
 
-from harness import sweep as sweeps
-from solvers import Tracker
+from lienewton.harness import sweep as sweeps
+from lienewton.solvers import Tracker
 
 GRID = """
 name = "twice"

@@ -24,7 +24,7 @@ import pytest
 from distributed import Client, LocalCluster
 from procs import pool_workers
 
-from harness import sweep as sweeps
+from lienewton.harness import sweep as sweeps
 
 ROOT = Path(__file__).resolve().parents[2]
 # Each run ~0.5 s, stopping at max_iter deterministically: long enough to be killed midway.
@@ -90,7 +90,7 @@ def _group_gone(pgid: int, timeout: float = TIMEOUT) -> bool:
 def test_killing_a_pool_worker_then_the_sweep_then_resume_gives_every_row_once(slow, tmp_path):
     sweep_file, reference = slow
     out = tmp_path / "results.csv"
-    cmd = [sys.executable, "-m", "harness", "sweep", str(sweep_file), "--out", str(out),
+    cmd = [sys.executable, "-m", "lienewton", "sweep", str(sweep_file), "--out", str(out),
            "--workers", "2", "--quiet"]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, start_new_session=True,

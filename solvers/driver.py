@@ -1,4 +1,7 @@
-"""One entry point, :func:`minimize`, and the registry :data:`METHODS` (as scipy.optimize).
+"""The driver: the entry point :func:`minimize` and the registry :data:`METHODS` (as scipy).
+
+(The module is not called ``minimize``: the package exports the function under that name,
+which would hide the module.)
 
 Method names and their defaults (N is the number of free parameters):
 
@@ -19,8 +22,9 @@ A user-supplied method is any callable with the built-in methods' signature::
 
 plus ``max_iter`` when the caller gives one (else the callable's own default) and
 ``gauss_newton=True`` when requested. x0 may be None (meaning ``problem.x0``). It must
-return a :class:`~solvers.result.Result`; :class:`~solvers.tracker.Tracker` does the
-book-keeping (counting, history, stopping tests, output) for it, as for the built-ins.
+return a :class:`~lienewton.solvers.result.Result`;
+:class:`~lienewton.solvers.tracker.Tracker` does the book-keeping (counting, history,
+stopping tests, output) for it, as for the built-ins.
 """
 
 from __future__ import annotations
@@ -32,18 +36,18 @@ from typing import TextIO
 
 import numpy as np
 
-from solvers.bfgs import bfgs, run_bfgs
-from solvers.bounds import Box
-from solvers.check import DEFAULT_RTOL
-from solvers.check import check_derivatives as _check_derivatives
-from solvers.errors import SolverError
-from solvers.fd_bfgs import fd_bfgs
-from solvers.fd_newton import fd_newton, fd_newton_f
-from solvers.newton import newton, run_newton
-from solvers.objective import Objective
-from solvers.result import Result
-from solvers.steepest_descent import steepest_descent
-from solvers.tracker import Callback
+from lienewton.solvers.bfgs import bfgs, run_bfgs
+from lienewton.solvers.bounds import Box
+from lienewton.solvers.check import DEFAULT_RTOL
+from lienewton.solvers.check import check_derivatives as _check_derivatives
+from lienewton.solvers.errors import SolverError
+from lienewton.solvers.fd_bfgs import fd_bfgs
+from lienewton.solvers.fd_newton import fd_newton, fd_newton_f
+from lienewton.solvers.newton import newton, run_newton
+from lienewton.solvers.objective import Objective
+from lienewton.solvers.result import Result
+from lienewton.solvers.steepest_descent import steepest_descent
+from lienewton.solvers.tracker import Callback
 
 Method = Callable[..., Result]
 
@@ -139,7 +143,7 @@ def minimize(
     unchanged, and tol is the gradient's size relative to J, e.g. 1e-6).
 
     Args:
-        problem: An :class:`~solvers.objective.Objective`.
+        problem: An :class:`~lienewton.solvers.objective.Objective`.
         method: A name from :data:`METHODS` or a callable (module docstring).
         x0: Start, shape (N,); None for ``problem.x0``. Projected into the box.
         tol: Stopping tolerance on the projected-gradient 2-norm.
@@ -154,7 +158,7 @@ def minimize(
             derivatives too), so a run ends at most one evaluation after its budget.
         check_derivatives: True (rtol 1e-4) or an rtol: first compare ``grad`` and
             ``hess`` with central finite differences at the projected x0 (see
-            :mod:`solvers.check`); the errors go into ``result.derivative_check``. Its
+            :mod:`lienewton.solvers.check`); the errors go into ``result.derivative_check``. Its
             evaluations are not counted in nfev/ngev/nhev.
         gauss_newton: Ask ``problem.hess`` for the Gauss–Newton approximation ("newton"
             or a callable only).
@@ -162,7 +166,7 @@ def minimize(
         **options: Method-specific options (see each method's docstring).
 
     Returns:
-        The :class:`~solvers.result.Result`.
+        The :class:`~lienewton.solvers.result.Result`.
 
     Raises:
         SolverError: Unknown method or option, invalid shapes, bounds or settings.

@@ -1,4 +1,4 @@
-"""Text and JSON output of solver runs, shared by the CLI and later reports.
+"""Text and JSON output of solver runs, and the progress bar, shared by the commands and reports.
 
 Text: :func:`format_table` lays out aligned columns; :func:`format_comparison` is the
 paper's Table I (algorithm, iterations, time) extended with the final J, the projected
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from solvers.result import Result
+from lienewton.solvers.result import Result
 
 SOLVE_SCHEMA = "lienewton.solve/1"
 
@@ -99,7 +99,8 @@ def solve_record(
     * ``weights`` (d,), ``quadrature``: {"rule": "gauss-legendre", "points_per_span": K}.
 
     Args:
-        obj: a :class:`dynamics.objective.TrajectoryObjective` from :func:`models.problem.build`.
+        obj: a :class:`lienewton.dynamics.objective.TrajectoryObjective` from
+            :func:`lienewton.dynamics.build.build`.
         solver: the method name.
         result: its :class:`~solvers.result.Result`.
         tol, max_iter, max_time: the settings of the run, recorded as given.

@@ -1,0 +1,607 @@
+"""Problem -> objective: the one composition step from a problem file to what a solver runs.
+
+:func:`build` turns a :class:`lienewton.models.problem.Problem` (plain data, file units)
+into a :class:`lienewton.dynamics.objective.TrajectoryObjective`, in named steps:
+
+1. the model (:func:`_load_model`), the ``[hold]`` couplings (:func:`_holds`) and the
+   actuation, the moment matrix A of the cost's forces (:func:`_actuation`);
+2. the structure: a closed chain (:func:`_closed_chain`), a tree with couplings
+   (:func:`_couplings`) or a plain tree, and its independent joints (:func:`_structure`);
+3. the end poses (:func:`_end_poses`), the force weights and soft limits
+   (:func:`_force_terms`), the external torques (:func:`_external_torques`), the
+   control-point bounds (:func:`_bounds`);
+4. the spline and its quadrature (:func:`_spline`), the initial guess
+   (:func:`_initial_guess`);
+5. the stage (what maps a trajectory to the outputs u the cost weighs) and the cost
+   (:func:`_stage_and_cost`), then the objective itself (:func:`_objective`), refused
+   if J is not finite at x0 (:func:`_check_finite`).
+
+Every step raises :class:`~lienewton.models.errors.ProblemError` naming the file and the
+key at fault.  The stage modules (objective, closed_chain, coupled) import numba, so they
+are imported inside the steps: importing this module stays cheap (``lienewton --help``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lienewton.dynamics.bspline import ClampedBSpline, Quadrature, gauss_legendre
+from lienewton.dynamics.loops import LoopClosure
+from lienewton.models.errors import LieNewtonError, LoopClosureError, ProblemError
+from lienewton.models.mjcf import load_mjcf
+from lienewton.models.model import Coupling, Model
+from lienewton.models.problem import MAX_CONTROL_POINTS, MAX_POSE, MIN_T_F, Problem, to_si
+
+
+def build(problem: Problem, threads: int | None = None):
+    """Load the model and assemble the objective of a problem.
+
+    A tree splines all its joints, or, with couplings (MJCF joint/tendon equalities, the
+    problem's ``[hold]``), its independent joints; the couplings fix the others.  A closed
+    chain (MJCF equality ``connect``/``weld``) splines its independent joints, named by the
+    problem or, when not, chosen among the actuated joints as the DOF-sized set with the
+    best-conditioned J_w at the reference pose (the keyframe, or qpos0).  The stage's
+    outputs are the actuator forces (exactly or redundantly actuated).  Dependent joints
+    of a closed chain with an MJCF range, or named in [bounds], are kept in range by a
+    soft penalty μ Σ max(0, |q − mid| − half)² in the cost (μ = ``[cost] range_weight``),
+    since control-point bounds cannot reach them; the split still minimises only the
+    weighted forces.
+
+    Args:
+        problem: the problem (file units).
+        threads: compiled-kernel threads of the stage; None: the default.
+    Returns:
+        A :class:`lienewton.dynamics.objective.TrajectoryObjective` with the loaded ``model``,
+        ``problem``, ``loop`` (closed chains) and ``couplings`` (coupled trees) attached.
+    Raises:
+        ProblemError / ModelError: with the file and key at fault.
+    """
+    where = problem.source or problem.name
+    model = _load_model(problem, where)
+    holds = _holds(problem, model, where)
+    A, act_names, alias = _actuation(model, holds)
+    loop, coupled, names = _structure(problem, model, holds, where)
+    if loop is None:
+        _check_actuated(problem, model, A, coupled, names, where)
+    q0, qf = _end_poses(problem, model, loop, names, where)
+    w, lim_lo, lim_hi = _force_terms(problem, model, holds, act_names, alias, where)
+    tau_ext = _external_torques(problem, model, where)
+    lo, hi = _bounds(problem, model, loop, coupled, names, q0, qf, where)
+    spline, quad = _spline(problem, where)
+    x0 = _initial_guess(problem, model, names, where)
+    stage, cost, coupled = _stage_and_cost(problem, model, loop, coupled, A,
+                                           (w, lim_lo, lim_hi), tau_ext, (q0, qf), threads,
+                                           where)  # fmt: skip
+    obj = _objective(problem, stage, spline, quad, (q0, qf), cost, (lo, hi), x0, names, where)
+    obj.model, obj.problem, obj.loop, obj.couplings = model, problem, loop, coupled
+    obj.actuated_names = tuple(act_names)
+    obj.hold = {c.name: c.a0 for c in holds}  # SI units
+    _check_finite(obj, problem, where)
+    return obj
+
+
+def _load_model(problem: Problem, where: str) -> Model:
+    """The problem's model, loaded with its ``ignore`` list; the keyframe checked."""
+    try:
+        model = load_mjcf(problem.mjcf, ignore=problem.ignore)
+    except LieNewtonError as e:
+        key = "ignore" if "ignore" in str(e) and problem.ignore else "mjcf"
+        raise ProblemError(f"{where}: key '{key}': {e}") from None
+    keys = [k for k, _ in model.keyframes]
+    for key, name in (("keyframe", problem.keyframe), ("start", problem.start_keyframe),
+                      ("end", problem.end_keyframe)):  # fmt: skip
+        if name is not None and name not in keys:
+            raise ProblemError(
+                f"{where}: key '{key}': no keyframe {name!r} in {problem.mjcf}; "
+                f"keyframes are {keys}"
+            )
+    return model
+
+
+def _holds(problem: Problem, model: Model, where: str) -> list[Coupling]:
+    """One "hold" :class:`~lienewton.models.model.Coupling` per ``[hold]`` entry (SI)."""
+    out = []
+    for name, value in problem.hold.items():
+        if name not in model.joint_names:
+            raise ProblemError(
+                f"{where}: key 'hold.{name}': no such joint; expected one of "
+                f"{list(model.joint_names)}"
+            )
+        j = model.joint_index(name)
+        v = float(to_si(model.joint_types[j], value))
+        if abs(v) > MAX_POSE:
+            raise ProblemError(
+                f"{where}: key 'hold.{name}': {v:.6g} (SI units) is beyond ±{MAX_POSE:g} "
+                "rad or m; expected a joint position"
+            )
+        a = np.zeros(model.n)
+        a[j] = 1.0
+        out.append(Coupling(name, "hold", a, v, np.zeros(model.n), 0.0, np.zeros(5),
+                            element1=name))  # fmt: skip
+    return out
+
+
+def _actuation(model: Model, holds) -> tuple[np.ndarray, list[str], dict[str, int]]:
+    """The moment matrix A (na, n) of the cost's forces, their names, and joint aliases.
+
+    With actuators: A = ``model.actuator_moments`` and the names are the actuators'
+    (``actuatorK`` if unnamed); a joint driven by exactly one joint-transmission actuator
+    is an alias of it in ``[cost]`` tables.  Without actuators every joint that is not
+    held is driven directly (A its identity rows), named as the joint.
+    """
+    if model.actuators:
+        A = model.actuator_moments
+        names = [a.name or f"actuator{i}" for i, a in enumerate(model.actuators)]
+        drivers: dict[int, list[int]] = {}
+        for i, a in enumerate(model.actuators):
+            if a.joint >= 0:
+                drivers.setdefault(a.joint, []).append(i)
+        alias = {model.joint_names[j]: v[0] for j, v in drivers.items() if len(v) == 1}
+        return A, names, alias
+    held = {int(np.flatnonzero(c.a)[0]) for c in holds}
+    free = [j for j in range(model.n) if j not in held]
+    return np.eye(model.n)[free], [model.joint_names[j] for j in free], {}
+
+
+def _structure(problem: Problem, model: Model, holds, where: str):
+    """(loop, coupled, names): the loop closures of a closed chain or the linear couplings
+    of a tree (None when absent) and the names of the splined (independent) joints."""
+    all_names = model.joint_names
+    couplings = [c for c in model.couplings if c.active] + holds
+    if model.equalities:
+        if couplings:
+            kinds = sorted({c.type for c in couplings})
+            raise ProblemError(
+                f"{where}: model {problem.mjcf} has connect/weld loops and {kinds} couplings; "
+                "a closed chain with joint/tendon equalities or [hold] is not supported yet "
+                "(expected one of the two)"
+            )
+        loop = _closed_chain(problem, model, where)
+        return loop, None, tuple(all_names[i] for i in loop.independent)
+    if couplings:
+        coupled = _couplings(problem, model, couplings, where)
+        return None, coupled, tuple(all_names[i] for i in coupled.independent)
+    if problem.independent and set(problem.independent) != set(all_names):
+        raise ProblemError(
+            f"{where}: key 'independent': a tree's independent joints are all of its "
+            f"joints {list(all_names)}, got {list(problem.independent)}"
+        )
+    return None, None, all_names
+
+
+def _closed_chain(problem: Problem, model: Model, where: str) -> LoopClosure:
+    """The problem's loop closures and independent joints (see :func:`build`)."""
+    names = model.joint_names
+    motors = [a for a in model.actuators]
+    if not motors:
+        raise ProblemError(
+            f"{where}: model {problem.mjcf} has loop closures but no actuators; name the "
+            "driven joints with <motor joint=...>"
+        )
+    # joints an actuator drives on its own (joint transmissions): the candidates
+    actuated = [a.joint for a in motors if a.joint >= 0]
+    for j in problem.independent:
+        if j not in names:
+            raise ProblemError(
+                f"{where}: key 'independent': no joint {j!r} in {problem.mjcf}; "
+                f"joints are {list(names)}"
+            )
+    indep = [model.joint_index(j) for j in problem.independent] or None
+    if indep is not None:
+        idle = [names[j] for j in indep if j not in actuated]
+        if idle:
+            raise ProblemError(
+                f"{where}: key 'independent': joints {idle} are not actuated; the "
+                f"independent joints are a subset of the actuated ones "
+                f"{[names[j] for j in actuated]}"
+            )
+    q_ref = dict(model.keyframes)[problem.keyframe] if problem.keyframe else model.qpos0
+    try:
+        loop = LoopClosure(model, indep, q_ref, candidates=actuated)
+    except ProblemError as e:
+        key = "independent" if indep is not None else "keyframe"
+        raise ProblemError(f"{where}: key '{key}': {e}") from None
+    if len(motors) < loop.dof:
+        raise ProblemError(
+            f"{where}: model {problem.mjcf} has {loop.dof} DOF but only {len(motors)} "
+            "actuators: an underactuated chain cannot follow an arbitrary spline"
+        )
+    return loop
+
+
+def _couplings(problem: Problem, model: Model, couplings, where: str):
+    """The linear couplings of a tree, with its independent joints (named or chosen)."""
+    from lienewton.dynamics.coupled import LinearCouplings
+
+    for j in problem.independent:
+        if j not in model.joint_names:
+            raise ProblemError(
+                f"{where}: key 'independent': no joint {j!r} in {problem.mjcf}; "
+                f"joints are {list(model.joint_names)}"
+            )
+    held = [c.name for c in couplings if c.type == "hold"]
+    both = sorted(set(held) & set(problem.independent))
+    if both:
+        raise ProblemError(
+            f"{where}: key 'independent': joints {both} are held by [hold]; expected joints "
+            "that move"
+        )
+    indep = [model.joint_index(j) for j in problem.independent] or None
+    try:
+        return LinearCouplings(model, couplings, independent=indep)
+    except ProblemError as e:
+        key = "independent" if indep is not None else "mjcf"
+        raise ProblemError(f"{where}: key '{key}': {e}") from None
+
+
+def _check_actuated(problem: Problem, model: Model, A, coupled, names, where: str) -> None:
+    """A tree (coupled or not) must be fully actuated: rank(A E) = d."""
+    E = np.eye(model.n) if coupled is None else coupled.E
+    M = A @ E
+    if M.shape[0] and np.linalg.matrix_rank(M) == M.shape[1]:
+        return
+    idle = [names[k] for k in range(M.shape[1]) if not np.any(M[:, k])]
+    which = f"joints {idle} have no actuator" if idle else (
+        f"the {M.shape[0]} actuators cannot drive the {M.shape[1]} joints {list(names)} "
+        "independently")  # fmt: skip
+    raise ProblemError(
+        f"{where}: {which} in {problem.mjcf}; an underactuated tree cannot follow an "
+        "arbitrary spline: hold such joints still with a [hold] table (e.g. "
+        f"[hold] {idle[0] if idle else names[-1]} = 0.0) or add actuators"
+    )
+
+
+def _joint_vector(model: Model, names, table: dict, where: str, key: str, default, convert,
+                  kind: str = "independent joint"):  # fmt: skip
+    """Per-joint values from a name table, in model units; unknown names are errors."""
+    unknown = sorted(set(table) - set(names))
+    if unknown:
+        raise ProblemError(
+            f"{where}: key '{key}.{unknown[0]}': no such {kind}; expected one of {list(names)}"
+        )
+    out = []
+    for name in names:
+        if name in table:
+            out.append(convert(model.joint_types[model.joint_index(name)], table[name]))
+        elif default is None:
+            raise ProblemError(f"{where}: missing key '{key}.{name}' (every {kind} needs one)")
+        else:
+            out.append(default)
+    return np.array(out, dtype=float)
+
+
+def _pose(problem: Problem, model: Model, names, key: str, where: str) -> np.ndarray:
+    """(d,) start or end pose of the independent joints: the TOML table, or a keyframe."""
+    frame = problem.start_keyframe if key == "start" else problem.end_keyframe
+    if frame is not None:
+        q = dict(model.keyframes)[frame]
+        return np.array([q[model.joint_index(j)] for j in names], dtype=float)
+    table = problem.start if key == "start" else problem.end
+    return _joint_vector(model, names, table, where, key, None, to_si)
+
+
+def _end_poses(problem: Problem, model: Model, loop, names, where: str):
+    """(q0, qf), each (d,) in SI units, within ±MAX_POSE; for a closed chain whose
+    independent joints were chosen, a missing pose names the choice."""
+    try:
+        q0 = _pose(problem, model, names, "start", where)
+        qf = _pose(problem, model, names, "end", where)
+    except ProblemError as e:
+        if loop is None or problem.independent:
+            raise
+        raise ProblemError(
+            f"{e}; the key 'independent' is not given, so the independent joints were chosen "
+            f"among the motors as {list(names)} (name them to choose)"
+        ) from None
+    for label, pose in (("start", q0), ("end", qf)):
+        big = np.flatnonzero(np.abs(pose) > MAX_POSE)
+        if big.size:
+            j = big[0]
+            raise ProblemError(
+                f"{where}: key '{label}.{names[j]}': pose {pose[j]:.6g} (SI units) is beyond "
+                f"±{MAX_POSE:g} rad or m; expected a joint position"
+            )
+    return q0, qf
+
+
+def _actuator_vector(names, alias, table: dict, where: str, key: str, default) -> np.ndarray:
+    """Per-actuator values from a ``[cost]`` table naming actuators or alias joints.
+
+    ``default`` None means 1.0 (weights); NaN marks "not given" (limits).
+    """
+    out = np.full(len(names), 1.0 if default is None else default)
+    for name, v in table.items():
+        if name in names:
+            out[names.index(name)] = v
+        elif name in alias:
+            out[alias[name]] = v
+        else:
+            choices = list(names) + [a for a in alias if a not in names]
+            raise ProblemError(
+                f"{where}: key '{key}.{name}': no such actuator; expected one of {choices}"
+            )
+    return out
+
+
+def _force_limits(model: Model, holds, given: np.ndarray):
+    """(lo, hi) soft limits of the forces: the TOML's symmetric ``torque_limits`` where
+    given, else the actuator's ``forcerange``, narrowed for an actuator without bias by
+    gain · ``ctrlrange`` (its force is gain · ctrl); ±inf where there is none."""
+    n = given.size
+    lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+    for i, a in enumerate(model.actuators):
+        lo[i], hi[i] = (float(v) for v in a.forcerange)
+        if not a.has_bias and np.all(np.isfinite(a.ctrlrange)):
+            c = sorted(float(a.gain) * np.asarray(a.ctrlrange, dtype=float))
+            lo[i], hi[i] = max(lo[i], c[0]), min(hi[i], c[1])
+    set_ = ~np.isnan(given)
+    lo[set_], hi[set_] = -given[set_], given[set_]
+    return lo, hi
+
+
+def _force_terms(problem: Problem, model: Model, holds, act_names, alias, where: str):
+    """(w, lo, hi), each (na,): the force weights w_k > 0 of ``[cost] weights`` and the
+    soft limits (:func:`_force_limits`)."""
+    w = _actuator_vector(act_names, alias, problem.weights, where, "cost.weights", None)
+    if np.any(w <= 0):
+        raise ProblemError(f"{where}: key 'cost.weights': expected weights > 0, got {w.tolist()}")
+    lim = _actuator_vector(act_names, alias, problem.torque_limits, where, "cost.torque_limits",
+                           np.nan)  # fmt: skip
+    if np.any(lim <= 0):
+        raise ProblemError(f"{where}: key 'cost.torque_limits': expected limits > 0")
+    lim_lo, lim_hi = _force_limits(model, holds, lim)
+    return w, lim_lo, lim_hi
+
+
+def _external_torques(problem: Problem, model: Model, where: str) -> np.ndarray | None:
+    """(n,) constant joint torques of ``[external_torques]`` (N·m or N), None if all zero."""
+    ext = _joint_vector(
+        model, model.joint_names, problem.external_torques, where, "external_torques", 0.0,
+        lambda t, v: v, "joint",
+    )  # fmt: skip
+    return ext if np.any(ext) else None
+
+
+def _bounds(problem: Problem, model: Model, loop, coupled, names, q0, qf, where: str):
+    """(lo, hi), each (d,): control-point bounds of the independent joints (the MJCF
+    ranges, overridden by ``[bounds]``); the end poses must lie within them."""
+    all_names = model.joint_names
+    index = [model.joint_index(j) for j in names]
+    lo = np.where(model.limited, model.range[:, 0], -np.inf)[index]
+    hi = np.where(model.limited, model.range[:, 1], np.inf)[index]
+    dependent = [] if loop is None else [all_names[j] for j in loop.dependent]
+    follow = [] if coupled is None else [all_names[j] for j in coupled.dependent]
+    for name, (a, b) in problem.bounds.items():
+        if name in dependent:
+            continue  # a soft range (_soft_ranges)
+        if name in follow:
+            raise ProblemError(
+                f"{where}: key 'bounds.{name}': the joint follows a coupling or a [hold], so "
+                f"its range is fixed by them; expected one of the independent joints "
+                f"{list(names)}"
+            )
+        if name not in names:
+            raise ProblemError(
+                f"{where}: key 'bounds.{name}': no such joint; expected one of "
+                f"{list(names) + dependent}"
+            )
+        j = names.index(name)
+        t = model.joint_types[model.joint_index(name)]
+        lo[j], hi[j] = to_si(t, a), to_si(t, b)
+    for label, pose in (("start", q0), ("end", qf)):
+        bad = np.flatnonzero((pose < lo) | (pose > hi))
+        if bad.size:
+            j = bad[0]
+            raise ProblemError(
+                f"{where}: key '{label}.{names[j]}': pose {pose[j]:.6g} lies outside the "
+                f"joint's bounds [{lo[j]:.6g}, {hi[j]:.6g}] (SI units); expected a pose "
+                "within them"
+            )
+    return lo, hi
+
+
+def _spline(problem: Problem, where: str) -> tuple[ClampedBSpline, Quadrature]:
+    """The uniform clamped B-spline of ``[spline]`` and its Gauss–Legendre quadrature."""
+    if isinstance(problem.t_f, int | float) and 0 < problem.t_f < MIN_T_F:
+        raise ProblemError(
+            f"{where}: key 't_f': got {problem.t_f:.6g} s, expected a time >= {MIN_T_F:g} s"
+        )
+    # Checked here rather than in parse_problem: a sweep replaces control_points.
+    m = problem.control_points
+    if isinstance(m, int | np.integer) and m > MAX_CONTROL_POINTS:
+        raise ProblemError(
+            f"{where}: key 'spline.control_points': got {m}, expected an integer in "
+            f"(degree, {MAX_CONTROL_POINTS}]"
+        )
+    # the torques need q̈ (eqs. 22–25): a degree-1 spline has none (scipy raised ValueError)
+    if isinstance(problem.degree, int | np.integer) and problem.degree < 2:
+        raise ProblemError(
+            f"{where}: key 'spline.degree': got {problem.degree}, expected an integer >= 2 "
+            "(the torques need joint accelerations)"
+        )
+    try:
+        spline = ClampedBSpline.uniform(problem.control_points, problem.degree, problem.t_f)
+        quad = gauss_legendre(spline, problem.points_per_span)
+    except ProblemError as e:
+        raise ProblemError(f"{where}: {e}") from None
+    return spline, quad
+
+
+def _initial_guess(problem: Problem, model: Model, names, where: str) -> np.ndarray | None:
+    """x0 of ``[initial_guess]`` (free control points, (nfree · d,) SI), or None."""
+    if not problem.initial_guess:
+        return None
+    nfix = 3 if problem.fix_acceleration else 2
+    nfree = problem.control_points - nfix - (0 if problem.terminal else nfix)
+    if set(problem.initial_guess) != set(names):
+        missing = sorted(set(names) - set(problem.initial_guess))
+        raise ProblemError(
+            f"{where}: key 'initial_guess': give every independent joint; missing {missing}"
+        )
+    cols = []
+    for name in names:
+        vals = problem.initial_guess[name]
+        if len(vals) != nfree:
+            raise ProblemError(
+                f"{where}: key 'initial_guess.{name}': {len(vals)} values, expected {nfree} "
+                f"(the free control points of {problem.control_points})"
+            )
+        col = to_si(model.joint_types[model.joint_index(name)], vals)
+        big = np.flatnonzero(np.abs(col) > MAX_POSE)
+        if big.size:  # as start/end: 1e300 degrees made J NaN at x0
+            raise ProblemError(
+                f"{where}: key 'initial_guess.{name}[{big[0]}]': {col[big[0]]:.6g} (SI "
+                f"units) is beyond ±{MAX_POSE:g} rad or m; expected a joint position"
+            )
+        cols.append(col)
+    return np.stack(cols, axis=1).ravel()
+
+
+def _stage_and_cost(problem: Problem, model: Model, loop, coupled, A, forces, tau_ext, poses,
+                    threads, where: str):  # fmt: skip
+    """(stage, cost, coupled): the stage (trajectory -> outputs u), the cost ℓ(u), and the
+    tree's couplings (an empty set for a tree driven through A without any).
+
+    A closed chain: the split's actuator forces, then its dependent joints' soft ranges
+    (weight 0, range-penalised only).  A plain tree driven joint by joint: u = τ.  Any
+    other tree: the actuator forces through A and the couplings.
+
+    Args:
+        forces: (w, lo, hi) of :func:`_force_terms`.
+        poses: (q0, qf), the end poses of the independent joints.
+    """
+    from lienewton.dynamics.objective import TorqueCost, TreeTorques
+
+    w, lim_lo, lim_hi = forces
+    cost = TorqueCost(w, lim_hi, problem.limit_weight, lower=lim_lo)
+    if loop is not None:
+        from lienewton.dynamics.closed_chain import ClosedChainTorques
+
+        start = _check_closes(loop, *poses, where)
+        ranges = _soft_ranges(problem, model, loop, where)
+        # gear-1 joint motors: the index form of the split (the bundled chains' figures)
+        stage = ClosedChainTorques(model, loop, _split_actuation(model, A), w, tau_ext,
+                                   threads=threads, ranges=ranges)  # fmt: skip
+        stage.start = start
+        if ranges is not None:  # outputs after u: range-penalised only (weight 0)
+            nr = len(ranges[0])
+            half = (np.asarray(ranges[2]) - np.asarray(ranges[1])) / 2
+            cost = TorqueCost(
+                np.concatenate([w, np.zeros(nr)]), np.concatenate([lim_hi, half]),
+                np.concatenate([np.full(w.size, problem.limit_weight),
+                                np.full(nr, problem.range_weight)]),
+                lower=np.concatenate([lim_lo, -half]),
+            )  # fmt: skip
+        return stage, cost, None
+    if coupled is None and A.shape == (model.n, model.n) and np.array_equal(A, np.eye(model.n)):
+        return TreeTorques(model, tau_ext, threads=threads), cost, None  # u = τ: plain tree
+    from lienewton.dynamics.coupled import CoupledTreeTorques, LinearCouplings
+
+    if coupled is None:
+        coupled = LinearCouplings(model, [])
+    try:
+        stage = CoupledTreeTorques(model, coupled, A, w, tau_ext, threads=threads)
+    except ProblemError as e:
+        raise ProblemError(f"{where}: {e}") from None
+    return stage, cost, coupled
+
+
+def _split_actuation(model: Model, A: np.ndarray):
+    """The closed-chain split's actuation: joint indices when every actuator is a gear-1
+    joint motor (the split's index form, which the bundled figures were measured with),
+    else the moment matrix."""
+    joints = [a.joint for a in model.actuators]
+    if all(j >= 0 for j in joints) and np.array_equal(A, np.eye(model.n)[joints]):
+        return joints
+    return A
+
+
+def _soft_ranges(problem: Problem, model: Model, loop, where: str):
+    """(joints, lo, hi) of the dependent joints kept in range softly: their MJCF ranges,
+    overridden by [bounds] entries naming them; None if there are none."""
+    ranges = {}
+    for j in loop.dependent:
+        if model.limited[j]:
+            ranges[int(j)] = (float(model.range[j, 0]), float(model.range[j, 1]))
+    for name, (a, b) in problem.bounds.items():
+        j = model.joint_index(name) if name in model.joint_names else -1
+        if j in set(loop.dependent.tolist()):
+            t = model.joint_types[j]
+            ranges[j] = (float(to_si(t, a)), float(to_si(t, b)))
+    if not ranges:
+        return None
+    for j, (a, b) in ranges.items():
+        if not a < b:
+            raise ProblemError(
+                f"{where}: key 'bounds.{model.joint_names[j]}': range [{a:.6g}, {b:.6g}] "
+                "(SI units); expected lo < hi"
+            )
+    idx = sorted(ranges)
+    return idx, [ranges[j][0] for j in idx], [ranges[j][1] for j in idx]
+
+
+def _check_closes(loop, q0, qf, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The loops close at the start and end poses, reached by continuation from q_ref
+    without crossing a singular pose (det J_w keeps the reference pose's sign).
+
+    Returns:
+        (y, w) at the start pose, (d,) and (n − d,).
+    """
+    y_ref = loop.q_ref[loop.independent]
+    path = [("start", y_ref, q0), ("end", q0, qf)]
+    start = None
+    # both poses in the reference pose's assembly mode: det J_w keeps its sign on the way
+    sign = loop.mode_sign(y_ref, loop.q_ref[loop.dependent])
+    for label, a, b in path:
+        y = a + np.linspace(0.0, 1.0, 41)[:, None] * (b - a)
+        try:
+            q = loop.solve(y, start=start)
+            loop.check_conditioning(q, mode_sign=sign)
+            if start is None:
+                start = (q[-1, loop.independent].copy(), q[-1, loop.dependent].copy())
+        except LoopClosureError as e:
+            origin = "reference pose" if label == "start" else "start"
+            raise ProblemError(
+                f"{where}: key '{label}': the loops cannot be closed at the {label} pose, "
+                f"reached from the {origin} along a straight line: {e}; expected a pose "
+                f"the loops reach from the {origin}"
+            ) from None
+    return start
+
+
+def _objective(problem: Problem, stage, spline, quad, poses, cost, bounds, x0, names,
+               where: str):  # fmt: skip
+    """The :class:`~lienewton.dynamics.objective.TrajectoryObjective` of the pieces."""
+    from lienewton.dynamics.objective import TrajectoryObjective
+
+    (q0, qf), (lo, hi) = poses, bounds
+    try:
+        return TrajectoryObjective(
+            stage, spline, quad, q0, qf, cost,
+            fix_acceleration=problem.fix_acceleration, terminal=problem.terminal,
+            lower=lo, upper=hi, x0=x0, joint_names=names,
+        )  # fmt: skip
+    except ProblemError as e:
+        raise ProblemError(f"{where}: {e}") from None
+
+
+def _check_finite(obj, problem: Problem, where: str) -> None:
+    """J at x0 is finite (or the loops cannot close there, which a run reports itself).
+
+    Values that each pass their own check can still overflow J together (fuzzed: t_f =
+    1e-200 s gave NaN, a weight of 1e308 or an external torque of 1e300 gave +inf).  Such
+    a problem is refused here, naming the keys that scale J, instead of ending every run
+    non_finite.  A loop that cannot close at x0 is not this error: that run ends
+    non_finite with the failed closure in its message (README, "Closed chains").
+    """
+    with np.errstate(all="ignore"):
+        f0 = obj.fun(obj.x0)
+    if not math.isfinite(f0) and not obj.infeasible:
+        raise ProblemError(
+            f"{where}: J at the initial guess is {f0}, not a finite number: the magnitudes "
+            f"of the keys 't_f' ({problem.t_f:.6g} s), 'cost', 'external_torques', "
+            "'terminal' and 'initial_guess', or the MJCF's masses and lengths, overflow "
+            "floating point; expected values for which J is finite"
+        )

@@ -1,0 +1,212 @@
+"""Drake DirectCollocation + IPOPT peer, run as a plain script in the peer environment.
+
+``python peer_drake_script.py < spec.json > answer.json``; it imports nothing from
+lienewton and downloads nothing.  The spec and answer are the Crocoddyl script's
+(``peer_crocoddyl_script.py``), but for these keys:
+
+* the model is a continuous-time ``MultibodyPlant`` (time step 0) parsed from the MJCF or
+  URDF; a named joint without an actuator (a URDF has none) gets a JointActuator, so u
+  are joint torques τ = B u with B the plant's actuation matrix (refused unless it is a
+  permutation: the cost weighs joint torques).  The spec's optional ``armature`` (n,)
+  becomes each named joint's actuator rotor inertia with gear ratio 1 (Drake's reflected
+  inertia ρ²I_r, added to the mass matrix's diagonal).  A URDF's root link is welded to
+  the world (Drake would make it a free body).  A continuous plant does not enforce
+  joint limits, so neither side has joint-range bounds.
+* check: τ such that the plant's own forward dynamics (``CalcTimeDerivatives`` with the
+  actuation input fixed to u, the system DirectCollocation transcribes) gives a at
+  (q, v), from n + 1 evaluations (a is affine in u).
+* solve: ``N`` intervals of equal, fixed length t_f/N (Hermite–Simpson collocation, N + 1
+  knots), the start and goal states as equality constraints, running cost
+  ``AddRunningCost(uᵀWu)`` (Drake's trapezoid over the knots), IPOPT with ``tol``
+  and ``max_iter``; the initial trajectory is the spec's, linearly interpolated onto the
+  knots (a first-order hold in u, cubic Hermite in x).  Answer ``tau`` (N + 1, n) at the
+  knots, ``hold`` = "foh" (Drake's input trajectory is linear between knots), and
+  ``iterations`` from IPOPT's output file (``file_print_level`` 3; ``print_level`` 0
+  keeps the console quiet).  ``solve_s`` times ``Solve`` alone.
+
+Every answer carries ``versions`` (drake, numpy).
+"""
+
+import json
+import os
+import re
+import sys
+import tempfile
+import time
+from importlib import metadata
+
+import numpy as np
+
+
+def versions() -> dict:
+    out = {}
+    for dist in ("drake", "numpy"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def plant_for(spec):
+    """The finalised continuous plant, its context, and the named joints' indices into q
+    (= v, one-dof joints) and into u."""
+    import logging
+
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    logging.getLogger("drake").setLevel(logging.ERROR)  # MJCF options Drake ignores
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(spec["model"])
+    if spec["model"].lower().endswith(".urdf"):  # a URDF's root link is fixed, as in
+        import xml.etree.ElementTree as ET  # MuJoCo and Pinocchio: weld it to the world
+
+        root = ET.parse(spec["model"]).getroot()
+        children = {c.get("link") for c in root.iter("child")}
+        base = [e.get("name") for e in root.findall("link") if e.get("name") not in children]
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(base[0]))
+    actuated = {plant.get_joint_actuator(i).joint().name()
+                for i in plant.GetJointActuatorIndices()}
+    armature = spec.get("armature") or [0.0] * len(spec["joints"])
+    for name, rotor in zip(spec["joints"], armature, strict=True):
+        if not plant.HasJointNamed(name):
+            raise SystemExit(f"drake peer: joint {name!r} not in the model")
+        if name not in actuated:
+            plant.AddJointActuator(f"{name}_torque", plant.GetJointByName(name))
+        if rotor:
+            for i in plant.GetJointActuatorIndices():
+                act = plant.get_joint_actuator(i)
+                if act.joint().name() == name:
+                    act.set_default_rotor_inertia(float(rotor))
+                    act.set_default_gear_ratio(1.0)
+    plant.Finalize()
+    joints = [plant.GetJointByName(name) for name in spec["joints"]]
+    if any(j.num_positions() != 1 or j.num_velocities() != 1 for j in joints):
+        raise SystemExit("drake peer: every named joint must have one position")
+    perm = np.array([j.position_start() for j in joints])
+    n = plant.num_velocities()
+    if plant.num_positions() != n or sorted(perm) != list(range(n)):
+        raise SystemExit(f"drake peer: joints {spec['joints']} do not cover the plant's {n}")
+    B = plant.MakeActuationMatrix()
+    if B.shape != (n, n) or not np.allclose(np.abs(B) @ np.ones(n), 1) or \
+            not np.allclose(B.T @ B, np.eye(n)):
+        raise SystemExit(f"drake peer: actuation matrix is not a permutation: {B.tolist()}")
+    return plant, plant.CreateDefaultContext(), perm, B
+
+
+def check(spec):
+    plant, ctx, perm, B = plant_for(spec)
+    n = plant.num_velocities()
+    port = plant.get_actuation_input_port()
+    deriv = plant.AllocateTimeDerivatives()
+    out = []
+    for s in spec["states"]:
+        q, v, a = (np.asarray(s[k], float) for k in ("q", "v", "a"))
+        qq, vv = np.zeros(n), np.zeros(n)
+        qq[perm], vv[perm] = q, v
+        plant.SetPositions(ctx, qq)
+        plant.SetVelocities(ctx, vv)
+
+        def fd(tau):
+            port.FixValue(ctx, B.T @ tau)  # u with B u = τ
+            plant.CalcTimeDerivatives(ctx, deriv)
+            return deriv.get_vector().CopyToVector()[n:]
+
+        a0 = fd(np.zeros(n))
+        Minv = np.column_stack([fd(e) - a0 for e in np.eye(n)])
+        acc = np.zeros(n)
+        acc[perm] = a
+        out.append(np.linalg.solve(Minv, acc - a0)[perm].tolist())
+    return {"tau": out, "gravity": plant.gravity_field().gravity_vector().tolist()}
+
+
+def interp(t_src, values, t):
+    values = np.asarray(values, float)
+    return np.column_stack([np.interp(t, t_src, values[:, j]) for j in range(values.shape[1])])
+
+
+def ipopt_iterations(path: str) -> int | None:
+    try:
+        text = open(path).read()
+    except OSError:
+        return None
+    found = re.findall(r"Number of Iterations\.+:\s*(\d+)", text)
+    return int(found[-1]) if found else None
+
+
+def solve(spec):
+    from pydrake.planning import DirectCollocation
+    from pydrake.solvers import IpoptSolver, SolverOptions
+    from pydrake.trajectories import PiecewisePolynomial
+
+    plant, ctx, perm, B = plant_for(spec)
+    n = plant.num_velocities()
+    N, t_f = int(spec["N"]), float(spec["t_f"])
+    h = t_f / N
+    w = np.asarray(spec["weights"], float)
+    dc = DirectCollocation(plant, ctx, num_time_samples=N + 1, minimum_time_step=h,
+                           maximum_time_step=h,
+                           input_port_index=plant.get_actuation_input_port().get_index())
+    dc.AddEqualTimeIntervalsConstraints()
+    prog = dc.prog()
+
+    def to_plant(z):
+        z = np.asarray(z, float)
+        out = np.zeros(2 * n)
+        out[perm], out[n + perm] = z[:n], z[n:]
+        return out
+
+    x0, xf = to_plant(spec["x0"]), to_plant(spec["xf"])
+    prog.AddBoundingBoxConstraint(x0, x0, dc.initial_state())
+    prog.AddBoundingBoxConstraint(xf, xf, dc.final_state())
+    tau = B @ dc.input()  # joint torques, plant order
+    Wp = np.zeros(n)
+    Wp[perm] = w
+    dc.AddRunningCost(sum(Wp[j] * tau[j] * tau[j] for j in range(n)))
+    init = spec["initial"]
+    t = np.linspace(0.0, t_f, N + 1)
+    qi, vi = interp(init["t"], init["q"], t), interp(init["t"], init["v"], t)
+    ui = interp(init["t"], init["tau"], t)
+    X = np.array([to_plant(np.r_[qi[k], vi[k]]) for k in range(N + 1)]).T
+    U = np.zeros((n, N + 1))
+    U[perm] = ui.T
+    U = B.T @ U
+    dc.SetInitialTrajectory(PiecewisePolynomial.FirstOrderHold(t, U),
+                            PiecewisePolynomial.FirstOrderHold(t, X))
+    options = SolverOptions()
+    fd, log = tempfile.mkstemp(suffix=".ipopt.txt")
+    os.close(fd)
+    ipopt = IpoptSolver().solver_id()
+    for key, value in (("tol", float(spec["tol"])), ("max_iter", int(spec["max_iter"])),
+                       ("print_level", 0), ("output_file", log), ("file_print_level", 3)):
+        options.SetOption(ipopt, key, value)
+    solver = IpoptSolver()
+    t0 = time.perf_counter()
+    result = solver.Solve(prog, None, options)
+    solve_s = time.perf_counter() - t0
+    iterations = ipopt_iterations(log)
+    os.unlink(log)
+    Xs = np.column_stack([result.GetSolution(dc.state(k)) for k in range(N + 1)])
+    Us = np.column_stack([result.GetSolution(dc.input(k)) for k in range(N + 1)])
+    taus = (B @ Us)[perm].T
+    status = "converged" if result.is_success() else \
+        result.get_solver_details().ConvertStatusToString()
+    times = dc.GetSampleTimes(result)
+    return {
+        "t": np.asarray(times).tolist(), "hold": "foh", "tau": taus.tolist(),
+        "q": Xs[perm].T.tolist(), "v": Xs[n + perm].T.tolist(),
+        "iterations": iterations, "status": status, "cost": float(result.get_optimal_cost()),
+        "solve_s": solve_s,
+    }
+
+
+def main():
+    spec = json.load(sys.stdin)
+    out = check(spec) if spec["mode"] == "check" else solve(spec)
+    out["versions"] = versions()
+    json.dump(out, sys.stdout)
+
+
+if __name__ == "__main__":
+    main()
