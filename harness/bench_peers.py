@@ -42,7 +42,9 @@ rest; ours has both end states exact, Drake has them as equality constraints, Cr
 (FDDP has no equality constraints) a terminal penalty ρ/2 ‖x_N − x_f‖², ρ =
 ``terminal_weight`` = 1e8 (end errors ~1e-7, reported); no joint-range bounds and no torque
 limits anywhere; Crocoddyl ``th_stop`` 1e-9 and at most 1000 iterations; IPOPT ``tol``
-1e-8 and at most 1000 iterations; ours Newton with the default tol 1e-2 on ‖∇J‖.
+1e-8 and at most 1000 iterations; ours Newton with the default tol 1e-2 on ‖∇J‖, with
+``peer_cases.LADDER_NODES`` = 4 Gauss nodes per span on the timed ladder (10 for the
+refinement that estimates J*; every answer is re-costed on the fine grid).
 Replays: RK4 with 3200 steps per second, or a multiple of a peer's N above that.
 
 Times are wall-clock on a shared machine: only ratios measured in one run compare.

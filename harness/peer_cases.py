@@ -55,6 +55,15 @@ PANDA_END = (30.0, -20.0, 20.0, -100.0, 20.0, 120.0, 60.0)
 PANDA_T_F = 0.5  # s
 PANDA_URDF = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
 COARSEST = 9  # control points per joint of the initial guess and of the ladder's start
+# Gauss–Legendre nodes per span of our quadrature: REFERENCE_NODES (the bundled default) for
+# the refinement that estimates J* and for the initial guess, LADDER_NODES for the solves
+# that are timed, since our resolution is (control points, nodes) as the peers' is N.
+# Measured on the two-link (Newton, re-costed on 16 nodes per span): 4 nodes give the same J
+# as 10 to 1e-10 relative at 27, 39 and 51 control points per joint, in 18.3 ms against
+# 42.6 ms at 51 (3 nodes: 60.83031140 against 60.83031131 at 27); every answer is still
+# re-costed on the fine grid (peer_measure), so a quadrature too coarse cannot pass.
+REFERENCE_NODES = 10
+LADDER_NODES = 4
 INIT_SAMPLES = 801
 
 
@@ -103,36 +112,37 @@ class Case:
 
         return from_mjmodel(self.mj_model(), source=str(self.peer_model))
 
-    def objective(self, control_points: int, model=None):
-        """Our objective at ``control_points`` per joint (cubic, uniform knots, 10
+    def objective(self, control_points: int, model=None, nodes: int = REFERENCE_NODES):
+        """Our objective at ``control_points`` per joint (cubic, uniform knots, ``nodes``
         Gauss nodes per span, ends fixed at rest, no bounds, no torque limits)."""
         from lienewton.dynamics.bspline import ClampedBSpline
 
         spline = ClampedBSpline.uniform(control_points, 3, self.t_f)
-        return self.objective_on(spline, model)
+        return self.objective_on(spline, model, nodes)
 
-    def objective_on(self, spline, model=None):
+    def objective_on(self, spline, model=None, nodes: int = REFERENCE_NODES):
         """Our objective on a given cubic spline basis (see :meth:`objective`)."""
         from lienewton.dynamics.bspline import gauss_legendre
         from lienewton.dynamics.objective import TorqueCost, TrajectoryObjective, TreeTorques
 
         stage = TreeTorques(model if model is not None else self.model(), threads=1)
         cost = TorqueCost(np.asarray(self.weights, float), np.full(self.n, np.inf))
-        return TrajectoryObjective(stage, spline, gauss_legendre(spline, 10), self.q0,
+        return TrajectoryObjective(stage, spline, gauss_legendre(spline, nodes), self.q0,
                                    self.qf, cost, joint_names=self.joints)  # fmt: skip
 
     def ladder(self, control_points: tuple[int, ...], model=None):
         """{m: (objective, x0)}: the 9-point guess inserted exactly into every m of
-        ``control_points`` (each 6·2^k + 3 per joint)."""
+        ``control_points`` (each 6·2^k + 3 per joint), with :data:`LADDER_NODES` nodes
+        per span."""
         model = model if model is not None else self.model()
-        obj = self.objective(COARSEST, model)
+        obj = self.objective(COARSEST, model, LADDER_NODES)
         x = obj.x0
         out = {}
         while obj.spline.n_ctrl <= max(control_points):
             if obj.spline.n_ctrl in control_points:
                 out[obj.spline.n_ctrl] = (obj, x)
             spline, C = obj.spline.halve_spans(obj.control_points(x))
-            obj = self.objective_on(spline, model)
+            obj = self.objective_on(spline, model, LADDER_NODES)
             x = C[2:-2].ravel()
         missing = sorted(set(control_points) - set(out))
         if missing:

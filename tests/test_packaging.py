@@ -159,7 +159,10 @@ def test_bundled_path_on_installed_package():
 
 def test_ci_runs_the_readme_test_command():
     readme = (ROOT / "README.md").read_text()
-    commands = re.findall(r"^python3 -m venv .*$", readme, flags=re.MULTILINE)
+    # the README starts with the two set-up commands (later ones, such as the peers'
+    # environment under Benchmarks, are optional extras)
+    commands = re.findall(r"^python3 -m venv .*$", readme, flags=re.MULTILINE)[:2]
+    assert readme.index(commands[1]) < readme.index("\n## ")
     assert commands == [
         "python3 -m venv .venv && .venv/bin/pip install -e . && .venv/bin/lienewton paper",
         "python3 -m venv .venv-test && .venv-test/bin/pip install -e '.[test]' && "
