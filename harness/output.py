@@ -194,18 +194,13 @@ def format_comparison(runs: Sequence[tuple[str, Result]]) -> str:
         iteration or time limit reads ``max_iter`` / ``budget_exhausted``, never
         ``converged``.
     """
-    rows = [
-        (
-            name,
-            str(r.nit),
-            _num(r.wall_time, ".3f"),
-            _num(r.fun, ".10g"),
-            _num(r.grad_norm, ".3e"),
-            r.status.name.lower(),
-        )
-        for name, r in runs
-    ]
-    return format_table(COMPARISON_HEADERS, rows, "<>>>><")
+    return format_table(COMPARISON_HEADERS, [comparison_cells(n, r) for n, r in runs], "<>>>><")
+
+
+def comparison_cells(name: str, r: Result) -> tuple[str, ...]:
+    """One row of :data:`COMPARISON_HEADERS`: name, iterations, time, J, ‖g‖, status."""
+    return (name, str(r.nit), _num(r.wall_time, ".3f"), _num(r.fun, ".10g"),
+            _num(r.grad_norm, ".3e"), r.status.name.lower())  # fmt: skip
 
 
 def format_result(problem: str, solver: str, result: Result, tol: float | None = None) -> str:

@@ -21,7 +21,7 @@ with its error, never with numbers.
 
 Progress: a tqdm bar on stderr, one tick per solver run, labelled ``problem/solver``. It is
 shown when stderr is a terminal, and always with ``--progress`` (e.g. for a log file); stdout
-never carries it (:func:`lienewton.harness.report.progress_bar`).
+never carries it (:func:`lienewton.harness.output.progress_bar`).
 
 ``lienewton paper`` (:mod:`lienewton.harness.paper_cmd`) is this pipeline on the paper's
 three problems

@@ -212,16 +212,7 @@ SUMMARY_HEADERS = output.COMPARISON_HEADERS + ("Best J", "Time to best (s)")
 def comparison_rows(runs: Sequence[tuple[str, Result]]) -> list[tuple[str, ...]]:
     """Cells of :data:`SUMMARY_HEADERS`: ``output.format_comparison``'s plus best J and time."""
     return [
-        (
-            name,
-            str(r.nit),
-            _num(r.wall_time, ".3f"),
-            _num(r.fun, ".10g"),
-            _num(r.grad_norm, ".3e"),
-            r.status.name.lower(),
-            _num(r.best_fun, ".10g"),
-            _num(r.time_to_best, ".3f"),
-        )
+        output.comparison_cells(name, r) + (_num(r.best_fun, ".10g"), _num(r.time_to_best, ".3f"))
         for name, r in runs
     ]
 

@@ -160,3 +160,21 @@ def test_nothing_imports_a_bare_layer_name():
         tree = ast.parse(path.read_text(), filename=str(path))
         bad += [f"{path.relative_to(ROOT)}:{line}" for line in _bare_imports(tree)]
     assert not bad, "\n".join(bad)
+
+
+def test_no_package_attribute_shadows_one_of_its_modules():
+    """``import lienewton.solvers.newton as m`` must give the module, never a function the
+    package re-exports under the module's name."""
+    import importlib
+    import pkgutil
+    import types
+
+    bad = []
+    for pkg in ("lienewton.dynamics", "lienewton.models", "lienewton.solvers",
+                "lienewton.harness"):  # fmt: skip
+        package = importlib.import_module(pkg)
+        for info in pkgutil.iter_modules(package.__path__):
+            value = getattr(package, info.name, None)
+            if value is not None and not isinstance(value, types.ModuleType):
+                bad.append(f"{pkg}.{info.name} is a {type(value).__name__}, not the module")
+    assert not bad, "\n".join(bad)

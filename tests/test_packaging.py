@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -85,8 +86,12 @@ def test_one_import_name_over_the_top_level_folders(pyproject):
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
+    # build from a copy: setuptools writes build/ into the source tree it builds
+    src = tmp_path_factory.mktemp("src") / "lienewton"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
+        ".*", "build", "dist", "reports", "docs", "*.egg-info", "__pycache__"))  # fmt: skip
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
-                    "--disable-pip-version-check", "-w", str(out), str(ROOT)],
+                    "--disable-pip-version-check", "-w", str(out), str(src)],
                    check=True, capture_output=True, timeout=600)  # fmt: skip
     (whl,) = out.glob("lienewton-*.whl")
     return whl
