@@ -63,6 +63,14 @@ class Sampler(threading.Thread):
             time.sleep(0.02)
 
 
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` still runs (not reaped, not a zombie); it may vanish between looks."""
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
 def test_soak_200_runs_on_2_workers_no_growth_no_leaks(tmp_path):
     sweep_file = tmp_path / "soak.toml"
     sweep_file.write_text(SOAK)
@@ -111,8 +119,7 @@ def test_soak_200_runs_on_2_workers_no_growth_no_leaks(tmp_path):
 
     # Nothing left behind: no live workers, no open CSV, no extra threads or descriptors.
     def leftovers() -> tuple[list[int], list[str]]:
-        alive = [p for p in sampler.pids if psutil.pid_exists(p)
-                 and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]  # fmt: skip
+        alive = [p for p in sampler.pids if _alive(p)]
         threads = [t.name for t in threading.enumerate() if t.ident not in before["threads"]]
         return alive, threads
 

@@ -143,6 +143,14 @@ def cluster():
         yield cluster
 
 
+def _gone(pid: int) -> bool:
+    """Whether ``pid`` has exited (reaped, or a zombie); it may vanish between two looks."""
+    try:
+        return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
 def test_killing_a_dask_worker_mid_run_retries_the_run(slow, cluster, tmp_path):
     sweep_file, reference = slow
     out = tmp_path / "dask.csv"
@@ -170,9 +178,7 @@ def test_killing_a_dask_worker_mid_run_retries_the_run(slow, cluster, tmp_path):
         wait_for(lambda: rows(out) >= 1 and busy(), "a worker running a sweep task")
         victim = busy()[0]
         os.kill(pids[victim], signal.SIGKILL)
-        wait_for(lambda: not psutil.pid_exists(pids[victim])
-                 or psutil.Process(pids[victim]).status() == psutil.STATUS_ZOMBIE,
-                 "the killed worker to go")  # fmt: skip
+        wait_for(lambda: _gone(pids[victim]), "the killed worker to go")
         runner.join(TIMEOUT)
     assert not runner.is_alive(), "the sweep did not finish after the worker was killed"
     assert not failure, failure
