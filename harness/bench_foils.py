@@ -235,7 +235,7 @@ def _iteration_rows(bench: Bench, s: Settings, obj, case: str, m: int, labels) -
     to ours.  The iterates are the same on every side (the finite-difference Hessian equals
     ∇²J to ~1e-11 relative, so the steps agree), which makes this the fair per-step price
     where a whole foil solve outlasts the budget (the rower at 64 control points per joint:
-    ours 67 iterations, the dense foil's Hessian alone over a minute).  Issue 13's target
+    ours 70 iterations in 19 s, one dense foil iteration 81 s).  Issue 13's target
     (newton ≥ 10× faster than fd_newton at 64 control points per joint) is judged here."""
     times = {}
     for label, method, opts in FD_RUNS:
