@@ -189,10 +189,16 @@ def gauss_legendre(
         raise ProblemError(
             f"quadrature points_per_span: got {points_per_span!r}, expected an integer in [1, 64]"
         )
-    x, w = np.polynomial.legendre.leggauss(int(points_per_span))
     spans = spline.spans
-    half = (spans[:, 1] - spans[:, 0])[:, None] / 2
-    mid = (spans[:, 1] + spans[:, 0])[:, None] / 2
-    t = (mid + half * x).ravel()
-    ww = (half * w).ravel()
+    t, ww = gauss_nodes(spans[:, 0], spans[:, 1], int(points_per_span))
     return Quadrature(t, ww, spline.first_active(t), int(points_per_span))
+
+
+def gauss_nodes(a, b, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights (numpy's ``leggauss``) with ``points`` nodes on every
+    interval [a_i, b_i]; a, b (K,); returns t and w, each (K·points,), interval by interval."""
+    x, w = np.polynomial.legendre.leggauss(points)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    half = (b - a)[:, None] / 2
+    mid = (b + a)[:, None] / 2
+    return (mid + half * x).ravel(), (half * w).ravel()

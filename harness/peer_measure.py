@@ -37,6 +37,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from lienewton.dynamics.bspline import gauss_nodes
+
 CHECK_TOL = 1e-6  # relative to max(1 N·m, max |τ_mujoco|): the dynamics check's threshold
 CHECK_STATES = 8  # random (q, q̇, q̈) of the check
 COST_CELLS = 256  # uniform cells of the re-costing rule (merged with the breakpoints)
@@ -77,20 +79,14 @@ class Profile:
                                 for j in range(self.values.shape[1])])  # fmt: skip
 
 
-def gauss_rule(edges: np.ndarray, nodes: int = COST_NODES) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss–Legendre nodes and weights on every cell [edges[i], edges[i+1]]."""
-    x, w = np.polynomial.legendre.leggauss(nodes)
-    a, b = edges[:-1, None], edges[1:, None]
-    return (0.5 * (b - a) * x + 0.5 * (a + b)).ravel(), (0.5 * (b - a) * w).ravel()
-
-
 def cost(profile: Profile, weights, t_f: float, cells: int = COST_CELLS,
          nodes: int = COST_NODES) -> float:  # fmt: skip
     """J = ∫₀^t_f Σ w τ² dt of ``profile`` on the fine rule (module docstring)."""
     edges = np.union1d(np.linspace(0.0, t_f, cells + 1), profile.breakpoints)
     edges = edges[(edges >= 0) & (edges <= t_f)]
     keep = np.r_[True, np.diff(edges) > 1e-13 * t_f]
-    t, w = gauss_rule(edges[keep], nodes)
+    edges = edges[keep]
+    t, w = gauss_nodes(edges[:-1], edges[1:], nodes)
     tau = profile(t)
     return float(w @ (tau**2 @ np.asarray(weights, float)))
 
@@ -142,13 +138,6 @@ def replay_errors(m, profile: Profile, t_plan, q_plan, q0, qf, t_f: float,
     plan = float(np.abs(sim - np.asarray(q_plan)).max())
     end = float(max(np.abs(Q[-1] - qf).max(), np.abs(V[-1]).max()))
     return plan, end
-
-
-def mujoco_model(path: str | Path) -> mujoco.MjModel:
-    """The MJCF or URDF as MuJoCo compiles it, contacts off (the plans are contact-free)."""
-    m = mujoco.MjModel.from_xml_path(str(path))
-    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-    return m
 
 
 def check_states(q0, qf, count: int = CHECK_STATES, seed: int = 0) -> list[dict]:

@@ -34,9 +34,9 @@ class Poses:
 def mujoco_model(obj):
     """The compiled MuJoCo model of ``obj``'s model, as lienewton's loader compiles it.
 
-    ``lienewton.models.mjcf.compile_source`` when it exists (a URDF whose meshes are
-    missing compiles without them, as the loader does), else MuJoCo's own parser; a model
-    loaded from a string (no file) is compiled from its ``xml``.
+    ``lienewton.models.mjcf.compile_source`` (a URDF whose meshes are missing compiles
+    without them, as the loader does); a model loaded from a string (no file) is compiled
+    from its ``xml``.
 
     Raises:
         ValueError: the model has neither a file nor its text (nothing to compile).
@@ -47,12 +47,7 @@ def mujoco_model(obj):
     source = obj.model.source if obj.model.source is not None else obj.model.xml
     if source is None:
         raise ValueError(f"model {obj.model.name!r} has no file and no MJCF text")
-    compile_source = getattr(mjcf, "compile_source", None)
-    if compile_source is not None:
-        return compile_source(source)
-    if obj.model.source is None:
-        return mujoco.MjModel.from_xml_string(source)
-    return mujoco.MjModel.from_xml_path(source)
+    return mjcf.compile_source(source)
 
 
 def body_poses(m, qpos: np.ndarray) -> Poses:
