@@ -162,6 +162,8 @@ from lienewton.solvers.constraints import (
     violation,
 )
 from lienewton.solvers.errors import SolverError
+from lienewton.solvers.kkt_newton import Step
+from lienewton.solvers.kkt_newton import accelerate as kkt_newton
 from lienewton.solvers.objective import Hessian, Objective
 from lienewton.solvers.result import IterationRecord, Result, Status
 from lienewton.solvers.tracker import Callback, check_settings, start_point
@@ -176,6 +178,15 @@ _ENDING = (Status.NON_FINITE, Status.INDEFINITE, Status.BUDGET_EXHAUSTED, Status
 # Evaluations remembered per subproblem (line-search trials), to read J and c at recorded
 # iterates without evaluating again.
 _CACHE_SIZE = 64
+
+# After a failed acceleration the next is tried once the violation has fallen below this
+# fraction of the violation where it failed (solvers/kkt_newton.py).
+ACCEL_RETRY = 0.1
+# Failed accelerations after which a run tries no more (each costs up to
+# kkt_newton.MAX_ITER Hessians; measured on the cart-pole at 128 spans, where the
+# active set of its force limits is degenerate and ψ's guess of it poor: 4 attempts, 1
+# success at the end).
+ACCEL_ATTEMPTS = 3
 
 # Iterations of the first subproblem (ALGENCAN 3.1.1 auglag: maxit = min(10, maxit) at
 # outer iteration 1): a short probe, after which ρ is computed again at its end.
@@ -806,6 +817,18 @@ class _Log:
             return self._add(inner.history[-1], inner.x)
         return None
 
+    def step(self, step: Step, counts: tuple[int, int, int, int], elapsed: float,
+             notify: bool = True) -> bool:  # fmt: skip
+        """Log one step of the KKT-Newton acceleration (``merit`` is the Lagrangian) and
+        hand it to the user's callback; True to stop."""
+        nit, nfev, ngev, nhev = counts
+        rec = IterationRecord(iteration=nit, fun=step.f, grad_norm=step.stationarity,
+                              step=step.step, elapsed=elapsed, nfev=nfev, ngev=ngev,
+                              nhev=nhev, outer=self.outer, violation=step.violation,
+                              merit=step.lagrangian)  # fmt: skip
+        self.records.append(rec)
+        return self.notify(rec, step.x) if notify else self.stop
+
     def notify(self, rec: IterationRecord | None, x: np.ndarray) -> bool:
         """Hand a record logged by :meth:`tail` to the user's callback; True to stop."""
         if rec is not None and self.callback is not None and self.callback(rec, x):
@@ -866,6 +889,8 @@ def augmented_lagrangian(
     multiplier_bound: float = 1e20,
     multipliers0: np.ndarray | None = None,
     scaling: bool = True,
+    accelerate: bool | None = None,
+    exact_hessian: bool = False,
 ) -> Result:
     """Minimise a constrained objective by the safeguarded PHR method (module docstring).
 
@@ -893,6 +918,11 @@ def augmented_lagrangian(
             previous run); None for zeros.
         scaling: ALGENCAN's scaling of J and the rows at x⁰ (:class:`Scaling`); False
             for one ρ on the rows as given.
+        accelerate: Newton's method on the KKT system after each outer iteration from the
+            second (:mod:`lienewton.solvers.kkt_newton`); None for on exactly when the
+            inner method uses the exact Hessian (``exact_hessian``), True refused
+            otherwise (it would hand a first-order method second derivatives).
+        exact_hessian: Set by the method factory: the inner method uses ``hess``.
 
     Returns:
         The :class:`~lienewton.solvers.result.Result` with the constraint fields filled in.
@@ -903,6 +933,11 @@ def augmented_lagrangian(
     cons = constraints_of(problem)
     if cons is None:
         raise SolverError("augmented_lagrangian needs an objective with constraints (m > 0)")
+    if accelerate and not exact_hessian:
+        raise SolverError(f"accelerate=True: method {method!r} does not use the exact Hessian, "
+                          "and the acceleration is Newton's method on the KKT system "
+                          "(newton's option)")  # fmt: skip
+    accelerate = exact_hessian if accelerate is None else bool(accelerate)
     sides = RowSides.of(cons)
     box, x = start_point(problem, x0)
     n, bandwidth = int(problem.n), problem.bandwidth
@@ -945,6 +980,8 @@ def augmented_lagrangian(
     # later increases.
     failures = 0
     rho_a, rho_b, rho_c = RHO_INIT_RANGE[0], RHO_INIT_RANGE[1], RHO_INIT_RANGE[0]
+    failed_at = math.inf  # the violation where the last acceleration failed
+    accel_failures = 0
     outer = 0
     for outer in range(1, int(max_outer) + 1):
         elapsed = time.perf_counter() - start
@@ -998,6 +1035,60 @@ def augmented_lagrangian(
                     f"{inner.status.name})"
                 )
                 snap, converged = by_least_squares, True
+        if (not converged and accelerate and outer > 1 and snap.finite
+                and inner.status not in _ENDING
+                and snap.measure <= rho_ratio * V_prev
+                and snap.violation <= ACCEL_RETRY * failed_at
+                and accel_failures < ACCEL_ATTEMPTS):  # fmt: skip
+            # the subproblem's last iterate reaches the callback before the steps
+            if log.notify(last, x):
+                status = Status.CALLBACK_STOP
+                break
+            last = None
+            acc = kkt_newton(problem, cons, sides, box, x, snap.multipliers,
+                             sides.up & (snap.mu_up > 0), sides.lo & (snap.mu_lo > 0),
+                             sub.rho_rows, tol=tol * scale, ctol=ctol,
+                             check_time=None if max_time is None else
+                             (lambda: time.perf_counter() - start >= max_time))  # fmt: skip
+            for k, st in enumerate(acc.steps, 1):
+                # as for the inner methods, a run's final iterate is logged, not handed on
+                final = acc.success and k == len(acc.steps)
+                if log.step(st, (nit + k, nfev, ngev, nhev + k + 1), time.perf_counter() - start,
+                            notify=not final):  # fmt: skip
+                    break
+            nit += len(acc.steps)
+            nhev += acc.evaluations
+            nfact += len(acc.steps)
+            if output is not None:
+                print(f"{method} acceleration after outer {outer}: {acc.note} "
+                      f"({len(acc.steps)} steps, |pgL| {acc.stationarity:.3e}, "
+                      f"viol {acc.violation:.3e})", file=output)  # fmt: skip
+            if acc.success:
+                snap = dataclasses.replace(
+                    snap,
+                    x=acc.x.copy(),
+                    f=acc.f,
+                    grad=acc.g + acc.Jc.T @ acc.multipliers,
+                    stationarity=acc.stationarity,
+                    rows=violation(acc.c, sides.lower, sides.upper),
+                    violation=acc.violation,
+                    complementarity=acc.complementarity,
+                    multipliers=acc.multipliers,
+                    elapsed=time.perf_counter() - start,
+                )
+                best = _better(best, snap, ctol)
+                x = acc.x
+                converged = True
+                detail = (
+                    f"KKT by Newton's method on the active set's KKT system after outer "
+                    f"iteration {outer} ({len(acc.steps)} steps)"
+                )
+            elif log.stop:
+                status = Status.CALLBACK_STOP
+                break
+            else:
+                failed_at = snap.violation
+                accel_failures += 1
         ls_note = (
             "" if by_least_squares is None
             else f", {by_least_squares.stationarity:.3e} with least-squares multipliers"

@@ -109,7 +109,8 @@ def keyword_defaults(fn: Callable) -> dict[str, Any]:
 AL_OPTIONS = {
     k: v
     for k, v in keyword_defaults(augmented_lagrangian).items()
-    if k not in {"method", "tol", "criterion", "max_time", "callback", "output"}
+    if k not in {"method", "tol", "criterion", "max_time", "callback", "output",
+                 "exact_hessian"}
 }
 
 
@@ -229,6 +230,7 @@ def make_method(
                 max_time=max_time,
                 callback=callback,
                 output=output,
+                exact_hessian="hess" in spec.needs,
                 **al_kw,
             )
         return solve(problem, x0, tol, max_time, callback)

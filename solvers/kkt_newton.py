@@ -1,0 +1,380 @@
+"""Newton's method on the KKT system of a guessed active set: the augmented Lagrangian's
+acceleration (Birgin & Martínez, *Improving ultimate convergence of an augmented
+Lagrangian method*, Optim. Methods Softw. 23 (2008) 177–195; ALGENCAN's "acceleration
+process").
+
+Near a solution the PHR outer loop (:mod:`lienewton.solvers.augmented_lagrangian`)
+converges only linearly in the multipliers: each outer iteration costs at least one new
+Hessian for a decade of violation (measured on the two-link with |u| ≤ 9.7 N·m: 9 outer
+iterations, 34 Hessians for 25 inner steps). Once the active set is guessed, the KKT
+conditions of the problem with that set held as equalities are a square nonlinear system,
+
+    ∇J(x) + J_A(x)ᵀ λ_A = 0,    c_A(x) = b_A                                    (KKT)
+
+and Newton's method on it converges quadratically from close enough, with the exact
+Hessian of the Lagrangian H = ∇²J + Σ λ_i ∇²c_i the objective gives in one pass
+(``lagrangian_hess``). Each step solves
+
+    [ H_FF   J_AFᵀ ] [ dx_F ]     [ ∇J_F      ]
+    [ J_AF   0     ] [ λ_A⁺ ]  = −[ c_A − b_A ]
+
+on the free variables F (those not held at a bound of the box by the gradient).
+
+The guess and its corrections (choices the paper and B&M leave open, ours):
+
+* A, at the start: the equalities and the sides the PHR estimate ψ makes active
+  (μ̄ + ρ g > 0), i.e. ψ's own active set at x^k.
+* Before each step: a side violated by more than ``ctol`` enters A; the step is solved
+  on a maximal independent subset of A (:func:`independent_rows`: degenerate active sets
+  are common on splines); a side whose new multiplier has the wrong sign (λ < 0 on an
+  upper side, > 0 on a lower side) leaves A and the system is solved again (at most
+  :data:`MAX_DROPS` times), as an active-set method would for the step's quadratic
+  program.
+* Success is the AL's own KKT test (projected gradient of the Lagrangian ≤ tol, violation
+  and complementarity ≤ ctol, with the signs right) *and* the second-order check below; a
+  run of at most :data:`MAX_ITER` steps that does not pass, or whose KKT residual grows
+  :data:`GROWTH_LIMIT` steps in a row, or whose system is singular, is a failure and
+  changes nothing: the outer loop goes on from x^k with its own multipliers. So the
+  acceleration can cost evaluations but never changes what CONVERGED means.
+* Second order: a KKT point of (KKT) can be a saddle or a maximum. Accepted only where
+  H + J_Aᵀ diag(ρ w)_A J_A is positive definite on the free variables (banded Cholesky,
+  at the AL's current row penalties ρ w and at 100 times them): then Zᵀ H Z is positive
+  definite on the null space Z of J_AF, the second-order sufficient condition of a
+  strict local minimum (Debreu's lemma gives the converse for large enough ρ).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from collections.abc import Callable
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
+
+from lienewton.solvers.banded import BandedHessian
+from lienewton.solvers.bounds import Box
+from lienewton.solvers.constraints import (
+    Constraints,
+    RowSides,
+    add_hessians,
+    as_csr,
+    banded_gram,
+    dense_gram,
+    violation,
+)
+from lienewton.solvers.objective import Hessian, Objective
+
+MAX_ITER = 8
+# Times the wrong-signed sides are dropped and the system solved again within one step.
+MAX_DROPS = 10
+GROWTH_LIMIT = 2
+# Systems up to this size are solved dense (LAPACK), larger ones by scipy's SuperLU.
+DENSE_SIZE = 300
+# Relative pivot below which an active row counts as dependent (independent_rows).
+RANK_RTOL = 1e-9
+# Penalty multiples of the second-order check (module docstring).
+SECOND_ORDER_FACTORS = (1.0, 100.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Step:
+    """One evaluated iterate of the acceleration.
+
+    Attributes:
+        x: The point, shape (N,).
+        f: J(x).
+        lagrangian: J + Σ_A λ_i (c_i − b_i).
+        stationarity: ‖x − P(x − (∇J + Jcᵀλ))‖₂.
+        violation: Max violation.
+        step: ‖x − previous x‖₂ (0 for the start).
+    """
+
+    x: np.ndarray
+    f: float
+    lagrangian: float
+    stationarity: float
+    violation: float
+    step: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Accelerated:
+    """Outcome of :func:`accelerate`.
+
+    Attributes:
+        success: True if the last point passed the KKT and second-order tests.
+        x: The last point, shape (N,).
+        f: J there.
+        g: ∇J there, shape (N,).
+        c: The rows there, shape (m,).
+        Jc: Their Jacobian, CSR (m, N).
+        multipliers: λ in the AL's sign convention, shape (m,) (0 off the active set).
+        stationarity, violation, complementarity: The KKT measures there.
+        steps: The evaluated iterates after the start, in order (one Lagrangian
+            evaluation and one factorisation each).
+        evaluations: Lagrangian evaluations (with Hessian) made.
+        note: Why it stopped.
+    """
+
+    success: bool
+    x: np.ndarray
+    f: float
+    g: np.ndarray
+    c: np.ndarray
+    Jc: scipy.sparse.csr_array
+    multipliers: np.ndarray
+    stationarity: float
+    violation: float
+    complementarity: float
+    steps: tuple[Step, ...]
+    evaluations: int
+    note: str
+
+
+Evaluation = tuple[float, np.ndarray, np.ndarray, scipy.sparse.csr_array, Hessian]
+
+
+def lagrangian(problem: Objective, cons: Constraints, x: np.ndarray, mult: np.ndarray
+               ) -> Evaluation:  # fmt: skip
+    """(J, ∇J, c, Jc, ∇²J + Σ mult_i ∇²c_i) at x, in one pass where the objective offers
+    ``lagrangian_hess``."""
+    fused = getattr(problem, "lagrangian_hess", None)
+    if fused is not None:
+        f, g, c, Jc, H = fused(x, mult, 1.0)
+        return float(f), np.asarray(g, dtype=float), np.asarray(c, dtype=float), as_csr(Jc), H
+    f, g, H_j = problem.hess(x)
+    c, Jc = cons.jacobian(x)
+    H = add_hessians([H_j, cons.hessian(x, mult)], int(problem.n), problem.bandwidth)
+    return float(f), np.asarray(g, dtype=float), np.asarray(c, dtype=float), as_csr(Jc), H
+
+
+def _finite(ev: Evaluation) -> bool:
+    f, g, c, _, H = ev
+    Hd = H.ab if isinstance(H, BandedHessian) else np.asarray(H)
+    return bool(math.isfinite(f) and np.isfinite(g).all() and np.isfinite(c).all()
+                and np.isfinite(Hd).all())  # fmt: skip
+
+
+def _sparse_hessian(H: Hessian) -> scipy.sparse.csc_array:
+    if isinstance(H, BandedHessian):
+        n, b = H.n, H.bandwidth
+        lower = scipy.sparse.dia_array((H.ab, -np.arange(b + 1)), shape=(n, n))
+        strict = scipy.sparse.dia_array((H.ab[1:], -np.arange(1, b + 1)), shape=(n, n))
+        return scipy.sparse.csc_array(lower + strict.T)
+    return scipy.sparse.csc_array(np.asarray(H))
+
+
+def kkt_step(H: Hessian, g: np.ndarray, JA: scipy.sparse.csr_array, rA: np.ndarray,
+             free: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+    """(dx (N,), λ_A (a,)) of the module docstring's system, dx = 0 off ``free``; None if
+    the system is singular or its solution not finite."""
+    n, a = g.size, rA.size
+    idx = np.flatnonzero(free)
+    nf = idx.size
+    rhs = -np.concatenate([g[idx], rA])
+    JAF = JA[:, idx]
+    try:
+        if nf + a <= DENSE_SIZE:
+            Hd = H.to_dense() if isinstance(H, BandedHessian) else np.asarray(H)
+            K = np.zeros((nf + a, nf + a))
+            K[:nf, :nf] = Hd[np.ix_(idx, idx)]
+            Jd = JAF.toarray()
+            K[nf:, :nf] = Jd
+            K[:nf, nf:] = Jd.T
+            with warnings.catch_warnings():
+                # an ill-conditioned system is a singular one here: the step fails
+                warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
+                sol = scipy.linalg.solve(K, rhs, assume_a="sym", check_finite=False)
+        else:
+            HF = _sparse_hessian(H)[idx][:, idx]
+            K = scipy.sparse.bmat([[HF, JAF.T], [JAF, None]], format="csc")
+            sol = scipy.sparse.linalg.splu(K).solve(rhs)
+    except (np.linalg.LinAlgError, scipy.linalg.LinAlgWarning, RuntimeError, ValueError):
+        return None
+    if not np.isfinite(sol).all():
+        return None
+    dx = np.zeros(n)
+    dx[idx] = sol[:nf]
+    return dx, sol[nf:]
+
+
+def independent_rows(Jc: scipy.sparse.csr_array, rows: np.ndarray, free: np.ndarray
+                     ) -> np.ndarray:  # fmt: skip
+    """The rows of a maximal linearly independent subset of ``rows`` of Jc on the free
+    columns (QR with column pivoting of the row-normalised J_AFᵀ, rank at
+    :data:`RANK_RTOL` of the largest pivot), in ascending order.
+
+    A limit held at consecutive nodes can have more active rows than the spline has
+    directions there (the cart-pole's force limit at 10 nodes per span against 2 control
+    points per joint); the KKT matrix of all of them is singular, while that of an
+    independent subset is not, and at a solution the others hold with it to first order
+    (the final test checks every row)."""
+    if rows.size == 0:
+        return rows
+    J = Jc[rows][:, np.flatnonzero(free)].toarray()
+    norms = np.linalg.norm(J, axis=1)
+    keep = norms > 0
+    rows, J = rows[keep], J[keep] / norms[keep, None]
+    if rows.size == 0:
+        return rows
+    _, R, piv = scipy.linalg.qr(J.T, mode="economic", pivoting=True, check_finite=False)
+    diag = np.abs(np.diag(R))
+    rank = int(np.sum(diag > RANK_RTOL * diag[0]))
+    return np.sort(rows[piv[:rank]])
+
+
+def _measures(box: Box, sides: RowSides, x, g, c, Jc, lam) -> tuple[float, float, float, bool]:
+    """(stationarity, violation, complementarity, signs right) at x with λ."""
+    stat = float(np.linalg.norm(box.projected_gradient(x, g + Jc.T @ lam)))
+    viol = float(violation(c, sides.lower, sides.upper).max(initial=0.0))
+    slack_up = np.where(sides.up, sides.upper0 - c, 0.0)
+    slack_lo = np.where(sides.lo, c - sides.lower0, 0.0)
+    comp = float(max(
+        np.max(np.abs(np.minimum(np.maximum(lam, 0.0), slack_up)), initial=0.0, where=sides.up),
+        np.max(np.abs(np.minimum(np.maximum(-lam, 0.0), slack_lo)), initial=0.0, where=sides.lo),
+    ))  # fmt: skip
+    # λ on a row that is only an upper side must be ≥ 0, only a lower side ≤ 0; a two-sided
+    # row takes the sign of the side it is nearer.
+    near_up = np.abs(c - sides.upper0) <= np.abs(c - sides.lower0)
+    wrong = ~sides.eq & (((lam < 0) & sides.up & (near_up | ~sides.lo))
+                         | ((lam > 0) & sides.lo & (~near_up | ~sides.up)))  # fmt: skip
+    return stat, viol, comp, not bool(wrong.any())
+
+
+def second_order_ok(
+    problem: Objective,
+    H: Hessian,
+    Jc: scipy.sparse.csr_array,
+    active: np.ndarray,
+    rho_rows: np.ndarray,
+    free: np.ndarray,
+) -> bool:
+    """True if H + J_Aᵀ diag(f ρ w)_A J_A is positive definite on ``free`` for f in
+    :data:`SECOND_ORDER_FACTORS` (module docstring)."""
+    n, b = int(problem.n), problem.bandwidth
+    for factor in SECOND_ORDER_FACTORS:
+        d = np.where(active, factor * rho_rows, 0.0)
+        gram = dense_gram(Jc, d) if b is None else banded_gram(Jc, d, b)
+        M = add_hessians([H, gram], n, b)
+        try:
+            if isinstance(M, BandedHessian):
+                M.free_block(free).cholesky()
+            else:
+                idx = np.flatnonzero(free)
+                np.linalg.cholesky(np.asarray(M)[np.ix_(idx, idx)])
+            return True
+        except np.linalg.LinAlgError:
+            continue
+    return False
+
+
+def accelerate(
+    problem: Objective,
+    cons: Constraints,
+    sides: RowSides,
+    box: Box,
+    x: np.ndarray,
+    multipliers: np.ndarray,
+    active_up: np.ndarray,
+    active_lo: np.ndarray,
+    rho_rows: np.ndarray,
+    *,
+    tol: float,
+    ctol: float,
+    check_time: Callable[[], bool] | None = None,
+) -> Accelerated:
+    """Newton's method on the KKT system from x^k (module docstring).
+
+    Args:
+        problem, cons, sides, box: The constrained problem.
+        x: Start x^k, shape (N,).
+        multipliers: The AL's estimate ψ at x^k, shape (m,).
+        active_up, active_lo: The sides ψ makes active, shape (m,) bool each.
+        rho_rows: The AL's row penalties ρ w, shape (m,) (for the second-order check).
+        tol: Absolute stationarity tolerance (the AL's tol, times its scale).
+        ctol: Feasibility and complementarity tolerance.
+        check_time: Called before each evaluation; True if the time budget is spent.
+    """
+    lam = np.where(sides.eq | active_up | active_lo, multipliers, 0.0)
+    up, lo = active_up & ~sides.eq, active_lo & ~sides.eq & ~active_up
+    x = np.asarray(x, dtype=float).copy()
+    steps: list[Step] = []
+    evaluations = 0
+    residual_prev, growth = math.inf, 0
+    note = f"no KKT point within {MAX_ITER} steps"
+    ev: Evaluation | None = None
+    measures = (math.inf, math.inf, math.inf, False)
+    dx = np.zeros_like(x)
+    for it in range(MAX_ITER + 1):
+        if check_time is not None and check_time():
+            note = "time budget spent"
+            break
+        ev = lagrangian(problem, cons, x, lam)
+        evaluations += 1
+        if not _finite(ev):
+            note = "a non-finite value"
+            break
+        f, g, c, Jc, H = ev
+        measures = _measures(box, sides, x, g, c, Jc, lam)
+        stat, viol, comp, signs = measures
+        b_all = np.where(lo, sides.lower0, sides.upper0)
+        A = sides.eq | up | lo
+        lag = f + float(lam[A] @ (c[A] - b_all[A]))
+        if it > 0:
+            steps.append(Step(x.copy(), f, lag, stat, viol, float(np.linalg.norm(dx))))
+        grad = g + Jc.T @ lam
+        free = ~box.active(x, grad, 0.0)
+        if stat <= tol and viol <= ctol and comp <= ctol and signs:
+            if second_order_ok(problem, H, Jc, A, rho_rows, free):
+                return Accelerated(True, x, f, g, c, Jc, lam, stat, viol, comp, tuple(steps),
+                                   evaluations, f"KKT after {it} steps")  # fmt: skip
+            note = "a KKT point that fails the second-order check"
+            break
+        residual = stat + viol
+        growth = growth + 1 if residual > residual_prev else 0
+        residual_prev = residual
+        if growth >= GROWTH_LIMIT:
+            note = f"the KKT residual grew {growth} steps in a row"
+            break
+        if it == MAX_ITER:
+            break
+        # The active set: wrong-signed sides leave, violated sides enter.
+        up &= ~(lam < 0)
+        lo &= ~(lam > 0)
+        v_up = sides.up & (c > sides.upper0 + ctol)
+        v_lo = sides.lo & (c < sides.lower0 - ctol)
+        up |= v_up
+        lo = (lo | v_lo) & ~up
+        solved = None
+        b_all = np.where(lo, sides.lower0, sides.upper0)
+        # a subset of an independent set stays independent: one QR per step
+        rows = independent_rows(Jc, np.flatnonzero(sides.eq | up | lo), free)
+        for _ in range(MAX_DROPS + 1):
+            solved = kkt_step(H, g, Jc[rows], c[rows] - b_all[rows], free)
+            if solved is None:
+                break
+            # A side whose new multiplier has the wrong sign leaves A before the step.
+            bad = (up[rows] & (solved[1] < 0)) | (lo[rows] & (solved[1] > 0))
+            if not bad.any():
+                break
+            up[rows[bad]] = lo[rows[bad]] = False
+            rows = rows[~bad]
+            solved = None
+        if solved is None:
+            note = "a singular KKT system, or wrong-signed multipliers after dropping sides"
+            break
+        dx, lam_A = solved
+        x_new = box.project(x + dx)
+        dx = x_new - x
+        x = x_new
+        lam = np.zeros(sides.m)
+        lam[rows] = lam_A
+    assert ev is not None
+    f, g, c, Jc, _ = ev
+    stat, viol, comp, _ = measures
+    return Accelerated(False, x, f, g, c, Jc, lam, stat, viol, comp, tuple(steps), evaluations,
+                       note)  # fmt: skip
