@@ -237,6 +237,14 @@ def as_f64(a) -> np.ndarray:
     exactly one specialisation: the one :func:`lienewton.dynamics.warmup.warm_up` compiles.
     A strided or read-only array would otherwise compile another, about a minute each.
     """
+    if (
+        type(a) is np.ndarray
+        and a.dtype == np.float64
+        and a.flags.c_contiguous
+        and a.flags.writeable
+        and a.flags.aligned
+    ):
+        return a  # the common case, without np.require's overhead (~2 µs a call)
     return np.require(a, dtype=np.float64, requirements=("C", "W", "A"))
 
 

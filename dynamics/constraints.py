@@ -485,18 +485,17 @@ class TrajectoryConstraints:
         two control points share one)."""
         if not blocks:
             return scipy.sparse.csr_array((self.m, self.obj.n))
-        data = []
-        for blk, Jz in blocks:
-            Jp = blk.sampling.to_control_points(Jz)  # (Ns, r, L)
-            data.append(Jp[np.broadcast_to(blk.cols[:, None, :], Jp.shape) >= 0])
-        slot, indices, indptr = self._pattern(blocks)
-        values = np.bincount(slot, weights=np.concatenate(data), minlength=indices.size)
+        slot, indices, indptr, kept = self._pattern(blocks)
+        data = np.concatenate([blk.sampling.to_control_points(Jz).reshape(-1)[keep]
+                               for (blk, Jz), keep in zip(blocks, kept, strict=True)])  # fmt: skip
+        values = np.bincount(slot, weights=data, minlength=indices.size)
         return scipy.sparse.csr_array((values, indices, indptr), shape=(self.m, self.obj.n))
 
     def _pattern(self, blocks):
-        """(slot of every kept entry, CSR indices, CSR indptr) of the Jacobian's pattern."""
+        """(slot of every kept entry, CSR indices, CSR indptr, each block's kept entries as
+        flat indices into its (Ns, r, L) derivative) of the Jacobian's pattern."""
         if self._csr_pattern is None:
-            rows, cols = [], []
+            rows, cols, kept = [], [], []
             for blk, Jz in blocks:
                 Ns, r, L = Jz.shape[0], Jz.shape[1], blk.cols.shape[1]
                 ri = np.broadcast_to((blk.offset + np.arange(Ns * r)).reshape(Ns, r, 1),
@@ -505,11 +504,12 @@ class TrajectoryConstraints:
                 keep = ci >= 0
                 rows.append(ri[keep])
                 cols.append(ci[keep])
+                kept.append(np.flatnonzero(keep))
             r, c = np.concatenate(rows), np.concatenate(cols)
             key, slot = np.unique(r * self.obj.n + c, return_inverse=True)
             indices = (key % self.obj.n).astype(np.int64)
             indptr = np.searchsorted(key // self.obj.n, np.arange(self.m + 1)).astype(np.int64)
-            self._csr_pattern = (slot.ravel(), indices, indptr)
+            self._csr_pattern = (slot.ravel(), indices, indptr, tuple(kept))
         return self._csr_pattern
 
 

@@ -105,6 +105,21 @@ and modalgconst.f90, for the rules marked ALGENCAN):
   the iterate of smallest violation; ``detail`` names its worst row. The restoration's
   evaluations (of the constraints only) are not in the counts, nor its iterates in the
   history.
+* Acceleration (option ``accelerate``; None: on exactly for ``newton``, whose inner solves
+  use the exact Hessian): Newton's method on the KKT system of the guessed active set
+  (:mod:`lienewton.solvers.kkt_newton`; Birgin & Martínez 2008, ALGENCAN's acceleration),
+  tried after an outer iteration k ≥ 2 whose V fell by τ, and, for a start the caller gives
+  (``x0`` or ``multipliers0``: a warm start), once at x⁰ before any subproblem, with
+  sign-constrained least-squares multipliers (or ``multipliers0``). It ends the run
+  CONVERGED only at a point that passes the KKT test below and a second-order check; a
+  failed attempt changes nothing (its evaluations are counted in ``nhev``/``nfact``, its
+  iterates are not in the history), except at x⁰, where the subproblems go on from the
+  attempt's last point, with its multipliers, if that is closer to a KKT point (smaller
+  stationarity and violation) than x⁰ (its steps then are in the history as outer 0).
+  After :data:`ACCEL_ATTEMPTS` failures a run tries no more; after a failure, the next try
+  waits until the violation is below :data:`ACCEL_RETRY` times the failed one. A run that
+  converges by the acceleration at x⁰ reports ``outer_iterations`` = 0. The callback
+  sees its steps as iterations; a stop asked for at one ends the run CALLBACK_STOP there.
 * An inner solve that ends NON_FINITE, INDEFINITE, BUDGET_EXHAUSTED or CALLBACK_STOP ends
   the run with that status (unless its point already satisfies the KKT test: convergence
   is tested first, as in the Tracker). MAX_ITER and LINE_SEARCH_FAILED inner ends are
@@ -139,7 +154,7 @@ import collections
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TextIO
 
 import numpy as np
@@ -157,12 +172,13 @@ from lienewton.solvers.constraints import (
     constraints_of,
     dense_gram,
     least_squares_multipliers,
+    rmatvec,
     row_label,
     signed_violation,
     violation,
 )
 from lienewton.solvers.errors import SolverError
-from lienewton.solvers.kkt_newton import Step
+from lienewton.solvers.kkt_newton import Accelerated, Step, kkt_measures
 from lienewton.solvers.kkt_newton import accelerate as kkt_newton
 from lienewton.solvers.objective import Hessian, Objective
 from lienewton.solvers.result import IterationRecord, Result, Status
@@ -443,7 +459,7 @@ class Subproblem:
         if not np.isfinite(point.c).all():
             return math.inf, np.full(point.g.shape, np.nan), None
         p = self.penalty(point.c)
-        return point.f + p.value, point.g + point.Jc.T @ p.psi, p
+        return point.f + p.value, point.g + rmatvec(point.Jc, p.psi), p
 
     def grad(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """(L_A, ∇J + Jcᵀψ)."""
@@ -686,7 +702,7 @@ def measure(sub: Subproblem, point: Point, x: np.ndarray, box: Box, outer: int,
     p = sub.penalty(c)
     rho, sc = sub.rho_rows, sub.scaling.sc
     lam_new = np.where(sides.eq, sub.lam + rho * (c - sides.upper0), 0.0)
-    grad = point.g + point.Jc.T @ p.psi
+    grad = point.g + rmatvec(point.Jc, p.psi)
     stationarity = float(np.linalg.norm(box.projected_gradient(x, grad)))
     rows = violation(c, sides.lower, sides.upper)
     slack_up = np.where(sides.up, sides.upper0 - c, 0.0)
@@ -711,6 +727,40 @@ def measure(sub: Subproblem, point: Point, x: np.ndarray, box: Box, outer: int,
     return Snapshot(outer, x.copy(), point.f, grad, stationarity, rows,
                     float(rows.max(initial=0.0)), comp, p.psi, lam_new, p.mu_up, p.mu_lo, V,
                     scale, elapsed)  # fmt: skip
+
+
+def _accelerated_snapshot(snap: Snapshot, acc: Accelerated, sides: RowSides,
+                          elapsed: float) -> Snapshot:  # fmt: skip
+    """The KKT measures at a successful acceleration's point (its λ in ``multipliers``)."""
+    return dataclasses.replace(
+        snap, x=acc.x.copy(), f=acc.f, grad=acc.g + rmatvec(acc.Jc, acc.multipliers),
+        stationarity=acc.stationarity, rows=violation(acc.c, sides.lower, sides.upper),
+        violation=acc.violation, complementarity=acc.complementarity,
+        multipliers=acc.multipliers, elapsed=elapsed,
+    )  # fmt: skip
+
+
+def _stopped_snapshot(
+    problem: Objective,
+    cons: Constraints,
+    sides: RowSides,
+    box: Box,
+    step: Step,
+    outer: int,
+    elapsed: float,
+) -> tuple[Snapshot, Point]:
+    """The KKT measures at an acceleration step where the callback stopped the run (J, ∇J,
+    c and Jc evaluated there again: the step kept only its summary)."""
+    f, g = problem.grad(step.x)
+    c, Jc = cons.jacobian(step.x)
+    f, g, c, Jc = float(f), np.asarray(g, dtype=float), np.asarray(c, dtype=float), as_csr(Jc)
+    lam = step.multipliers
+    stat, viol, comp, _ = kkt_measures(box, sides, step.x, g, c, Jc, lam)
+    snap = Snapshot(outer, step.x.copy(), f, g + rmatvec(Jc, lam), stat,
+                    violation(c, sides.lower, sides.upper), viol, comp, lam,
+                    np.where(sides.eq, lam, 0.0), np.maximum(lam, 0.0) * sides.up,
+                    np.maximum(-lam, 0.0) * sides.lo, math.nan, math.nan, elapsed)  # fmt: skip
+    return snap, Point(f, c, g, Jc)
 
 
 def kkt_by_least_squares(
@@ -772,14 +822,16 @@ class _Log:
         self.sub: Subproblem | None = None
         self.offsets = (0.0, 0, 0, 0, 0)  # elapsed, nit, nfev, ngev, nhev before this one
         self.seen = -1  # highest inner iteration handed to the log
+        # the warm start's acceleration logged the first subproblem's start (outer 0)
+        self.logged_start = False
 
     def begin(self, outer: int, sub: Subproblem, offsets: tuple) -> None:
         self.outer, self.sub, self.offsets, self.seen = outer, sub, offsets, -1
 
     def _add(self, rec: IterationRecord, x: np.ndarray) -> IterationRecord | None:
         self.seen = rec.iteration
-        if self.outer > 1 and rec.iteration == 0:
-            return None  # the previous subproblem's last iterate, already logged
+        if (self.outer > 1 or self.logged_start) and rec.iteration == 0:
+            return None  # the previous subproblem's (or acceleration's) last iterate
         assert self.sub is not None
         point = self.sub.value_at(x)
         viol = (
@@ -817,17 +869,23 @@ class _Log:
             return self._add(inner.history[-1], inner.x)
         return None
 
-    def step(self, step: Step, counts: tuple[int, int, int, int], elapsed: float,
-             notify: bool = True) -> bool:  # fmt: skip
-        """Log one step of the KKT-Newton acceleration (``merit`` is the Lagrangian) and
-        hand it to the user's callback; True to stop."""
-        nit, nfev, ngev, nhev = counts
-        rec = IterationRecord(iteration=nit, fun=step.f, grad_norm=step.stationarity,
-                              step=step.step, elapsed=elapsed, nfev=nfev, ngev=ngev,
-                              nhev=nhev, outer=self.outer, violation=step.violation,
-                              merit=step.lagrangian)  # fmt: skip
-        self.records.append(rec)
-        return self.notify(rec, step.x) if notify else self.stop
+    def steps(self, steps: Sequence[Step], counts: tuple[int, int, int, int],
+              elapsed: float, final: bool = True) -> int | None:  # fmt: skip
+        """Log an acceleration's steps as iterations nit + 1, … (``merit`` is the
+        Lagrangian, ``nhev`` counts from the start's evaluation nhev0) and hand them to the
+        user's callback, except the last if ``final`` (the run ends there, and a method's
+        final iterate reaches the log only). Returns k if the callback asked to stop at
+        step k (the log then ends there), else None."""
+        nit, nfev, ngev, nhev0 = counts
+        for k, st in enumerate(steps, 1):
+            rec = IterationRecord(iteration=nit + k, fun=st.f, grad_norm=st.stationarity,
+                                  step=st.step, elapsed=elapsed, nfev=nfev, ngev=ngev,
+                                  nhev=nhev0 + k, outer=self.outer, violation=st.violation,
+                                  merit=st.lagrangian)  # fmt: skip
+            self.records.append(rec)
+            if (k < len(steps) or not final) and self.notify(rec, st.x):
+                return k
+        return None
 
     def notify(self, rec: IterationRecord | None, x: np.ndarray) -> bool:
         """Hand a record logged by :meth:`tail` to the user's callback; True to stop."""
@@ -982,6 +1040,89 @@ def augmented_lagrangian(
     rho_a, rho_b, rho_c = RHO_INIT_RANGE[0], RHO_INIT_RANGE[1], RHO_INIT_RANGE[0]
     failed_at = math.inf  # the violation where the last acceleration failed
     accel_failures = 0
+
+    def out_of_time() -> bool:
+        return max_time is not None and time.perf_counter() - start >= max_time
+
+    if accelerate and (x0 is not None or multipliers0 is not None):
+        # A start the caller gives is taken as a warm start (e.g. a plan refined by knot
+        # insertion): Newton's method on the KKT system from it, before any subproblem,
+        # whose zero multipliers and first penalty would leave it (module docstring).
+        if not scaling:
+            f0, g0 = problem.grad(x)
+            f0 = float(f0)
+            ngev += 1
+        at_lower, at_upper = box.at_bounds(x)
+        lam_start = (
+            np.where(sides.eq, lam, 0.0) + mu_up - mu_lo
+            if multipliers0 is not None
+            else least_squares_multipliers(g0, Jc_start, c_start, sides,
+                                           ~(at_lower | at_upper), ctol)
+        )  # fmt: skip
+        acc = kkt_newton(
+            problem, cons, sides, box, x, lam_start,
+            sides.up & ((c_start >= sides.upper0 - ctol) | (lam_start > 0)),
+            sides.lo & ((c_start <= sides.lower0 + ctol) | (lam_start < 0)),
+            rho * scale_rows.weights, tol=tol, ctol=ctol, relative=relative,
+            check_time=out_of_time,
+        )  # fmt: skip
+        nhev += acc.evaluations
+        nfact += acc.factorizations
+        if output is not None:
+            print(f"{method} acceleration from the start: {acc.note} ({len(acc.steps)} steps, "
+                  f"|pgL| {acc.stationarity:.3e}, viol {acc.violation:.3e})",
+                  file=output)  # fmt: skip
+        closer = (
+            acc.start is not None and math.isfinite(acc.f)
+            and acc.stationarity < acc.start.stationarity
+            and acc.violation < acc.start.violation
+        )  # fmt: skip
+        if acc.start is not None and (acc.success or closer):
+            elapsed = time.perf_counter() - start
+            first = acc.start
+            rec0 = IterationRecord(iteration=0, fun=first.f, grad_norm=first.stationarity,
+                                   step=0.0, elapsed=elapsed, nfev=nfev, ngev=ngev,
+                                   nhev=nhev - acc.evaluations + 1, outer=0,
+                                   violation=first.violation, merit=first.lagrangian)  # fmt: skip
+            log.records.append(rec0)
+            if acc.steps:
+                log.notify(rec0, x)
+            stop_at = log.steps(acc.steps, (0, nfev, ngev, nhev - acc.evaluations + 1),
+                                elapsed, final=acc.success)  # fmt: skip
+            if stop_at is not None:
+                snap, _ = _stopped_snapshot(problem, cons, sides, box, acc.steps[stop_at - 1],
+                                            0, time.perf_counter() - start)  # fmt: skip
+                return _result(
+                    snap, snap, Status.CALLBACK_STOP, "the callback asked to stop", box,
+                    cons_label=label, method=method, start=start,
+                    counts=(stop_at, nfev, ngev + 1, nhev, nfact, nskip), outer=0,
+                    history=log.records, output=output,
+                )  # fmt: skip
+            nit = len(acc.steps)
+        if acc.success and acc.start is not None:
+            lam_acc = acc.multipliers
+            snap = Snapshot(0, acc.x.copy(), acc.f, acc.g + rmatvec(acc.Jc, lam_acc),
+                            acc.stationarity, violation(acc.c, sides.lower, sides.upper),
+                            acc.violation, acc.complementarity, lam_acc,
+                            np.where(sides.eq, lam_acc, 0.0), np.maximum(lam_acc, 0.0) * sides.up,
+                            np.maximum(-lam_acc, 0.0) * sides.lo, math.nan, math.nan,
+                            elapsed)  # fmt: skip
+            detail = (f"KKT by Newton's method on the active set's KKT system from the start "
+                      f"({len(acc.steps)} steps, no subproblem)")  # fmt: skip
+            return _result(
+                snap, snap, Status.CONVERGED, detail, box, cons_label=label, method=method,
+                start=start, counts=(nit, nfev, ngev, nhev, nfact, nskip), outer=0,
+                history=log.records, output=output,
+            )  # fmt: skip
+        failed_at = float(violation(c_start, sides.lower, sides.upper).max(initial=0.0))
+        accel_failures = 1
+        if closer:
+            # Closer to a KKT point than the start (e.g. stalled at the rounding floor just
+            # above tol): the subproblems go on from there, with its multipliers; its
+            # steps are in the history (as outer iteration 0).
+            log.logged_start = True
+            x, f0, f_start = acc.x.copy(), acc.f, acc.f
+            lam, mu_up, mu_lo = _initial_multipliers(sides, acc.multipliers, multiplier_bound)
     outer = 0
     for outer in range(1, int(max_outer) + 1):
         elapsed = time.perf_counter() - start
@@ -1047,35 +1188,26 @@ def augmented_lagrangian(
             last = None
             acc = kkt_newton(problem, cons, sides, box, x, snap.multipliers,
                              sides.up & (snap.mu_up > 0), sides.lo & (snap.mu_lo > 0),
-                             sub.rho_rows, tol=tol * scale, ctol=ctol,
-                             check_time=None if max_time is None else
-                             (lambda: time.perf_counter() - start >= max_time))  # fmt: skip
-            for k, st in enumerate(acc.steps, 1):
-                # as for the inner methods, a run's final iterate is logged, not handed on
-                final = acc.success and k == len(acc.steps)
-                if log.step(st, (nit + k, nfev, ngev, nhev + k + 1), time.perf_counter() - start,
-                            notify=not final):  # fmt: skip
-                    break
-            nit += len(acc.steps)
+                             sub.rho_rows, tol=tol, ctol=ctol, relative=relative,
+                             check_time=out_of_time)  # fmt: skip
             nhev += acc.evaluations
-            nfact += len(acc.steps)
+            nfact += acc.factorizations
             if output is not None:
                 print(f"{method} acceleration after outer {outer}: {acc.note} "
                       f"({len(acc.steps)} steps, |pgL| {acc.stationarity:.3e}, "
                       f"viol {acc.violation:.3e})", file=output)  # fmt: skip
             if acc.success:
-                snap = dataclasses.replace(
-                    snap,
-                    x=acc.x.copy(),
-                    f=acc.f,
-                    grad=acc.g + acc.Jc.T @ acc.multipliers,
-                    stationarity=acc.stationarity,
-                    rows=violation(acc.c, sides.lower, sides.upper),
-                    violation=acc.violation,
-                    complementarity=acc.complementarity,
-                    multipliers=acc.multipliers,
-                    elapsed=time.perf_counter() - start,
-                )
+                stop_at = log.steps(acc.steps, (nit, nfev, ngev, nhev - acc.evaluations + 1),
+                                    time.perf_counter() - start)  # fmt: skip
+                if stop_at is not None:
+                    snap, point = _stopped_snapshot(problem, cons, sides, box,
+                                                    acc.steps[stop_at - 1], outer,
+                                                    time.perf_counter() - start)  # fmt: skip
+                    nit, ngev, x = nit + stop_at, ngev + 1, snap.x
+                    status, detail = Status.CALLBACK_STOP, "the callback asked to stop"
+                    break
+                nit += len(acc.steps)
+                snap = _accelerated_snapshot(snap, acc, sides, time.perf_counter() - start)
                 best = _better(best, snap, ctol)
                 x = acc.x
                 converged = True
@@ -1083,9 +1215,6 @@ def augmented_lagrangian(
                     f"KKT by Newton's method on the active set's KKT system after outer "
                     f"iteration {outer} ({len(acc.steps)} steps)"
                 )
-            elif log.stop:
-                status = Status.CALLBACK_STOP
-                break
             else:
                 failed_at = snap.violation
                 accel_failures += 1

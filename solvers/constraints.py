@@ -25,6 +25,7 @@ as a :class:`~lienewton.solvers.banded.BandedHessian` in O(m b²)), :func:`add_h
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from typing import Protocol, runtime_checkable
 
@@ -267,6 +268,24 @@ def as_csr(Jc) -> scipy.sparse.csr_array:
     return Jc if isinstance(Jc, scipy.sparse.csr_array) else scipy.sparse.csr_array(Jc)
 
 
+def rmatvec(Jc: scipy.sparse.csr_array, v: np.ndarray) -> np.ndarray:
+    """Jcᵀ v, shape (N,), from the CSR arrays directly: ``Jc.T @ v`` builds a transposed
+    matrix first (a scipy constructor, ~30 µs, on every gradient of the augmented
+    Lagrangian; measured 2 ms of the two-link's 13 ms solve)."""
+    v = np.asarray(v, dtype=float)
+    n = Jc.shape[1]
+    if Jc.nnz == 0:
+        return np.zeros(n)
+    weights = Jc.data * np.repeat(v, np.diff(Jc.indptr))
+    return np.bincount(Jc.indices, weights=weights, minlength=n)
+
+
+@functools.lru_cache(maxsize=64)
+def _window_pairs(b: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (t, t + k) of a window of b + 1 entries (np.triu_indices, cached)."""
+    return np.triu_indices(b + 1)
+
+
 @dataclasses.dataclass(frozen=True)
 class GramPattern:
     """Where each stored entry of a CSR Jacobian goes in :func:`banded_gram`'s row windows,
@@ -342,7 +361,7 @@ def banded_gram(
     W = W[rows]
     start = pattern.start[rows]
     # every pair (t, t + k) of a window in one bincount: ab[k, s + t] += d W[t] W[t + k]
-    t, t2 = np.triu_indices(b + 1)
+    t, t2 = _window_pairs(b)
     vals = d[rows, None] * W[:, t] * W[:, t2]
     where = (t2 - t) * n + start[:, None] + t
     ab += np.bincount(where.ravel(), weights=vals.ravel(), minlength=(b + 1) * n).reshape(b + 1, n)

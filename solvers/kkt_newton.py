@@ -37,10 +37,11 @@ The guess and its corrections (choices the paper and B&M leave open, ours):
   changes nothing: the outer loop goes on from x^k with its own multipliers. So the
   acceleration can cost evaluations but never changes what CONVERGED means.
 * Second order: a KKT point of (KKT) can be a saddle or a maximum. Accepted only where
-  H + J_Aᵀ diag(ρ w)_A J_A is positive definite on the free variables (banded Cholesky,
-  at the AL's current row penalties ρ w and at 100 times them): then Zᵀ H Z is positive
-  definite on the null space Z of J_AF, the second-order sufficient condition of a
-  strict local minimum (Debreu's lemma gives the converse for large enough ρ).
+  Zᵀ H Z is positive definite on the null space Z of the equalities' and the strongly
+  active sides' gradients on the free variables, the second-order sufficient condition
+  of a strict local minimum (:func:`second_order_ok`: H + J_Aᵀ diag(ρ w)_A J_A positive
+  definite at the AL's row penalties suffices; otherwise the inertia of the KKT matrix
+  decides, up to :data:`INERTIA_SIZE`).
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ from lienewton.solvers.constraints import (
     as_csr,
     banded_gram,
     dense_gram,
+    rmatvec,
     violation,
 )
 from lienewton.solvers.objective import Hessian, Objective
@@ -76,8 +78,10 @@ GROWTH_LIMIT = 2
 DENSE_SIZE = 300
 # Relative pivot below which an active row counts as dependent (independent_rows).
 RANK_RTOL = 1e-9
-# Penalty multiples of the second-order check (module docstring).
-SECOND_ORDER_FACTORS = (1.0, 100.0)
+# The second-order check's exact test (inertia of the KKT matrix, dense LDLᵀ) up to this
+# size, and the relative size of a pivot counted as zero there.
+INERTIA_SIZE = 4000
+INERTIA_RTOL = 1e-12
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +95,7 @@ class Step:
         stationarity: ‖x − P(x − (∇J + Jcᵀλ))‖₂.
         violation: Max violation.
         step: ‖x − previous x‖₂ (0 for the start).
+        multipliers: λ there, shape (m,).
     """
 
     x: np.ndarray
@@ -99,6 +104,7 @@ class Step:
     stationarity: float
     violation: float
     step: float
+    multipliers: np.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,9 +120,13 @@ class Accelerated:
         Jc: Their Jacobian, CSR (m, N).
         multipliers: λ in the AL's sign convention, shape (m,) (0 off the active set).
         stationarity, violation, complementarity: The KKT measures there.
+        start: The start evaluated (its Lagrangian, with the given multipliers), or None
+            if nothing was evaluated.
         steps: The evaluated iterates after the start, in order (one Lagrangian
             evaluation and one factorisation each).
         evaluations: Lagrangian evaluations (with Hessian) made.
+        factorizations: Matrices factorised (KKT systems, solved again after dropping
+            sides, and the second-order check's).
         note: Why it stopped.
     """
 
@@ -130,8 +140,10 @@ class Accelerated:
     stationarity: float
     violation: float
     complementarity: float
+    start: Step | None
     steps: tuple[Step, ...]
     evaluations: int
+    factorizations: int
     note: str
 
 
@@ -227,9 +239,9 @@ def independent_rows(Jc: scipy.sparse.csr_array, rows: np.ndarray, free: np.ndar
     return np.sort(rows[piv[:rank]])
 
 
-def _measures(box: Box, sides: RowSides, x, g, c, Jc, lam) -> tuple[float, float, float, bool]:
+def kkt_measures(box: Box, sides: RowSides, x, g, c, Jc, lam) -> tuple[float, float, float, bool]:
     """(stationarity, violation, complementarity, signs right) at x with λ."""
-    stat = float(np.linalg.norm(box.projected_gradient(x, g + Jc.T @ lam)))
+    stat = float(np.linalg.norm(box.projected_gradient(x, g + rmatvec(Jc, lam))))
     viol = float(violation(c, sides.lower, sides.upper).max(initial=0.0))
     slack_up = np.where(sides.up, sides.upper0 - c, 0.0)
     slack_lo = np.where(sides.lo, c - sides.lower0, 0.0)
@@ -245,31 +257,74 @@ def _measures(box: Box, sides: RowSides, x, g, c, Jc, lam) -> tuple[float, float
     return stat, viol, comp, not bool(wrong.any())
 
 
+def _inertia(K: np.ndarray) -> tuple[int, int, int]:
+    """(positive, negative, zero) eigenvalue counts of a symmetric matrix, from its
+    Bunch–Kaufman factorisation P L D Lᵀ Pᵀ (Sylvester's law of inertia: D's 1×1 and 2×2
+    blocks carry the signs), zero below :data:`INERTIA_RTOL` of the largest |D|."""
+    _, D, _ = scipy.linalg.ldl(K, lower=True, check_finite=False)
+    n = D.shape[0]
+    scale = float(np.abs(D).max(initial=0.0)) or 1.0
+    pos = neg = zero = 0
+    k = 0
+    while k < n:
+        if k + 1 < n and D[k + 1, k] != 0.0:  # a 2×2 block
+            vals = np.linalg.eigvalsh(D[k : k + 2, k : k + 2])
+            k += 2
+        else:
+            vals = np.array([D[k, k]])
+            k += 1
+        for v in vals:
+            if abs(v) <= INERTIA_RTOL * scale:
+                zero += 1
+            elif v > 0:
+                pos += 1
+            else:
+                neg += 1
+    return pos, neg, zero
+
+
 def second_order_ok(
     problem: Objective,
     H: Hessian,
     Jc: scipy.sparse.csr_array,
-    active: np.ndarray,
+    rows: np.ndarray,
     rho_rows: np.ndarray,
     free: np.ndarray,
 ) -> bool:
-    """True if H + J_Aᵀ diag(f ρ w)_A J_A is positive definite on ``free`` for f in
-    :data:`SECOND_ORDER_FACTORS` (module docstring)."""
+    """True if Zᵀ H Z is positive definite on the null space Z of the rows ``rows`` (an
+    independent set) restricted to the free variables: the second-order sufficient
+    condition of a strict local minimum.
+
+    First the cheap sufficient test, H + J_Aᵀ diag(ρ w) J_A positive definite on the free
+    variables (a banded Cholesky at the AL's row penalties; on Z it is Zᵀ H Z); failing
+    that, the exact one, the inertia of the KKT matrix [H_FF J_AFᵀ; J_AF 0], which is
+    (n_F, |A|, 0) exactly when Zᵀ H Z is positive definite (Gould 1985), for systems up to
+    :data:`INERTIA_SIZE`; larger ones fail the check (the step is then not accepted).
+    """
     n, b = int(problem.n), problem.bandwidth
-    for factor in SECOND_ORDER_FACTORS:
-        d = np.where(active, factor * rho_rows, 0.0)
-        gram = dense_gram(Jc, d) if b is None else banded_gram(Jc, d, b)
-        M = add_hessians([H, gram], n, b)
-        try:
-            if isinstance(M, BandedHessian):
-                M.free_block(free).cholesky()
-            else:
-                idx = np.flatnonzero(free)
-                np.linalg.cholesky(np.asarray(M)[np.ix_(idx, idx)])
-            return True
-        except np.linalg.LinAlgError:
-            continue
-    return False
+    d = np.zeros(Jc.shape[0])
+    d[rows] = rho_rows[rows]
+    gram = dense_gram(Jc, d) if b is None else banded_gram(Jc, d, b)
+    M = add_hessians([H, gram], n, b)
+    idx = np.flatnonzero(free)
+    try:
+        if isinstance(M, BandedHessian):
+            M.free_block(free).cholesky()
+        else:
+            np.linalg.cholesky(np.asarray(M)[np.ix_(idx, idx)])
+        return True
+    except np.linalg.LinAlgError:
+        pass
+    nf, a = idx.size, rows.size
+    if nf + a > INERTIA_SIZE:
+        return False
+    Hd = H.to_dense() if isinstance(H, BandedHessian) else np.asarray(H)
+    K = np.zeros((nf + a, nf + a))
+    K[:nf, :nf] = Hd[np.ix_(idx, idx)]
+    Jd = Jc[rows][:, idx].toarray()
+    K[nf:, :nf] = Jd
+    K[:nf, nf:] = Jd.T
+    return _inertia(K) == (nf, a, 0)
 
 
 def accelerate(
@@ -285,6 +340,7 @@ def accelerate(
     *,
     tol: float,
     ctol: float,
+    relative: bool = False,
     check_time: Callable[[], bool] | None = None,
 ) -> Accelerated:
     """Newton's method on the KKT system from x^k (module docstring).
@@ -295,20 +351,22 @@ def accelerate(
         multipliers: The AL's estimate ψ at x^k, shape (m,).
         active_up, active_lo: The sides ψ makes active, shape (m,) bool each.
         rho_rows: The AL's row penalties ρ w, shape (m,) (for the second-order check).
-        tol: Absolute stationarity tolerance (the AL's tol, times its scale).
+        tol: Stationarity tolerance (the AL's).
         ctol: Feasibility and complementarity tolerance.
+        relative: Scale ``tol`` by max(1, |J|) at each point (criterion "relative").
         check_time: Called before each evaluation; True if the time budget is spent.
     """
     lam = np.where(sides.eq | active_up | active_lo, multipliers, 0.0)
     up, lo = active_up & ~sides.eq, active_lo & ~sides.eq & ~active_up
     x = np.asarray(x, dtype=float).copy()
     steps: list[Step] = []
-    evaluations = 0
+    evaluations = factorizations = 0
     residual_prev, growth = math.inf, 0
     note = f"no KKT point within {MAX_ITER} steps"
     ev: Evaluation | None = None
     measures = (math.inf, math.inf, math.inf, False)
     dx = np.zeros_like(x)
+    start: Step | None = None
     for it in range(MAX_ITER + 1):
         if check_time is not None and check_time():
             note = "time budget spent"
@@ -319,19 +377,27 @@ def accelerate(
             note = "a non-finite value"
             break
         f, g, c, Jc, H = ev
-        measures = _measures(box, sides, x, g, c, Jc, lam)
+        measures = kkt_measures(box, sides, x, g, c, Jc, lam)
         stat, viol, comp, signs = measures
         b_all = np.where(lo, sides.lower0, sides.upper0)
         A = sides.eq | up | lo
         lag = f + float(lam[A] @ (c[A] - b_all[A]))
+        step = Step(x.copy(), f, lag, stat, viol, float(np.linalg.norm(dx)), lam.copy())
         if it > 0:
-            steps.append(Step(x.copy(), f, lag, stat, viol, float(np.linalg.norm(dx))))
-        grad = g + Jc.T @ lam
+            steps.append(step)
+        else:
+            start = step
+        grad = g + rmatvec(Jc, lam)
         free = ~box.active(x, grad, 0.0)
-        if stat <= tol and viol <= ctol and comp <= ctol and signs:
-            if second_order_ok(problem, H, Jc, A, rho_rows, free):
-                return Accelerated(True, x, f, g, c, Jc, lam, stat, viol, comp, tuple(steps),
-                                   evaluations, f"KKT after {it} steps")  # fmt: skip
+        scale = max(1.0, abs(f)) if relative else 1.0
+        if stat <= tol * scale and viol <= ctol and comp <= ctol and signs:
+            strong = independent_rows(Jc, np.flatnonzero(sides.eq | ((up | lo) & (lam != 0))),
+                                      free)  # fmt: skip
+            factorizations += 1
+            if second_order_ok(problem, H, Jc, strong, rho_rows, free):
+                return Accelerated(True, x, f, g, c, Jc, lam, stat, viol, comp, start,
+                                   tuple(steps), evaluations, factorizations,
+                                   f"KKT after {it} steps")  # fmt: skip
             note = "a KKT point that fails the second-order check"
             break
         residual = stat + viol
@@ -355,6 +421,7 @@ def accelerate(
         rows = independent_rows(Jc, np.flatnonzero(sides.eq | up | lo), free)
         for _ in range(MAX_DROPS + 1):
             solved = kkt_step(H, g, Jc[rows], c[rows] - b_all[rows], free)
+            factorizations += 1
             if solved is None:
                 break
             # A side whose new multiplier has the wrong sign leaves A before the step.
@@ -376,5 +443,5 @@ def accelerate(
     assert ev is not None
     f, g, c, Jc, _ = ev
     stat, viol, comp, _ = measures
-    return Accelerated(False, x, f, g, c, Jc, lam, stat, viol, comp, tuple(steps), evaluations,
-                       note)  # fmt: skip
+    return Accelerated(False, x, f, g, c, Jc, lam, stat, viol, comp, start, tuple(steps),
+                       evaluations, factorizations, note)  # fmt: skip

@@ -593,10 +593,11 @@ def test_an_accelerated_runs_multipliers_have_their_sides_signs(two_link):
 
 def test_a_callback_stop_during_the_acceleration_keeps_the_history_consistent():
     """HS71 converges after outer 2 by 2 accelerated steps (iterations 14 and 15 of 15); a
-    callback that asks to stop at iteration 14 asks inside the acceleration. Whether the run
-    then stops or ends CONVERGED, its history has nit + 1 records numbered 0..nit, and the
-    callback saw a prefix of them, in order. (At bb809b9 the run ended CONVERGED with nit
-    15 and 15 records: the records after the stop were left out but counted.)"""
+    callback that asks to stop at iteration 14 asks inside the acceleration: the run stops
+    there (CALLBACK_STOP, as the unconstrained methods do, with the KKT measures at that
+    step), its history has nit + 1 records numbered 0..nit ending at the stop, and the
+    callback saw all of them, in order. (At bb809b9 the run ended CONVERGED with nit 15 and
+    15 records: the records after the stop were left out but counted.)"""
     full = solvers.minimize(HS71(), "newton", tol=1e-8)
     assert ACCELERATED in full.detail
     first = full.nit - int(full.detail.rsplit("(", 1)[1].split()[0]) + 1
@@ -607,10 +608,13 @@ def test_a_callback_stop_during_the_acceleration_keeps_the_history_consistent():
         return rec.iteration == first
 
     result = solvers.minimize(HS71(), "newton", tol=1e-8, callback=stop)
-    assert result.status in (Status.CALLBACK_STOP, Status.CONVERGED)
+    assert result.status is Status.CALLBACK_STOP and result.nit == first
     assert len(result.history) == result.nit + 1
     assert [r.iteration for r in result.history] == list(range(result.nit + 1))
-    assert calls == list(result.history[: len(calls)]) and calls[-1].iteration >= first
+    assert calls == list(result.history)
+    # the reported measures are those at the step where it stopped
+    assert result.fun == pytest.approx(result.history[-1].fun, rel=1e-12)
+    assert result.grad_norm == pytest.approx(result.history[-1].grad_norm, rel=1e-9)
 
 
 @pytest.mark.parametrize("method", ["bfgs", "steepest_descent"])
