@@ -178,7 +178,7 @@ from lienewton.solvers.constraints import (
     violation,
 )
 from lienewton.solvers.errors import SolverError
-from lienewton.solvers.kkt_newton import Accelerated, Step, kkt_measures
+from lienewton.solvers.kkt_newton import START_MAX_ITER, Accelerated, Step, kkt_measures
 from lienewton.solvers.kkt_newton import accelerate as kkt_newton
 from lienewton.solvers.objective import Hessian, Objective
 from lienewton.solvers.result import IterationRecord, Result, Status
@@ -1064,7 +1064,7 @@ def augmented_lagrangian(
             sides.up & ((c_start >= sides.upper0 - ctol) | (lam_start > 0)),
             sides.lo & ((c_start <= sides.lower0 + ctol) | (lam_start < 0)),
             rho * scale_rows.weights, tol=tol, ctol=ctol, relative=relative,
-            check_time=out_of_time,
+            max_iter=START_MAX_ITER, check_time=out_of_time,
         )  # fmt: skip
         nhev += acc.evaluations
         nfact += acc.factorizations

@@ -71,6 +71,10 @@ from lienewton.solvers.constraints import (
 from lienewton.solvers.objective import Hessian, Objective
 
 MAX_ITER = 8
+# From a warm start more: the active set of a plan refined by knot insertion can take a
+# while to settle (measured: gymnasium's double pendulum at 256 spans from its 128-span
+# optimum, the KKT residual up and down for 10 steps, then quadratic, KKT after 15).
+START_MAX_ITER = 30
 # Times the wrong-signed sides are dropped and the system solved again within one step.
 MAX_DROPS = 10
 GROWTH_LIMIT = 2
@@ -341,6 +345,7 @@ def accelerate(
     tol: float,
     ctol: float,
     relative: bool = False,
+    max_iter: int = MAX_ITER,
     check_time: Callable[[], bool] | None = None,
 ) -> Accelerated:
     """Newton's method on the KKT system from x^k (module docstring).
@@ -354,6 +359,7 @@ def accelerate(
         tol: Stationarity tolerance (the AL's).
         ctol: Feasibility and complementarity tolerance.
         relative: Scale ``tol`` by max(1, |J|) at each point (criterion "relative").
+        max_iter: Most steps (:data:`MAX_ITER`; the warm start's :data:`START_MAX_ITER`).
         check_time: Called before each evaluation; True if the time budget is spent.
     """
     lam = np.where(sides.eq | active_up | active_lo, multipliers, 0.0)
@@ -362,12 +368,12 @@ def accelerate(
     steps: list[Step] = []
     evaluations = factorizations = 0
     residual_prev, growth = math.inf, 0
-    note = f"no KKT point within {MAX_ITER} steps"
+    note = f"no KKT point within {max_iter} steps"
     ev: Evaluation | None = None
     measures = (math.inf, math.inf, math.inf, False)
     dx = np.zeros_like(x)
     start: Step | None = None
-    for it in range(MAX_ITER + 1):
+    for it in range(max_iter + 1):
         if check_time is not None and check_time():
             note = "time budget spent"
             break
@@ -406,7 +412,7 @@ def accelerate(
         if growth >= GROWTH_LIMIT:
             note = f"the KKT residual grew {growth} steps in a row"
             break
-        if it == MAX_ITER:
+        if it == max_iter:
             break
         # The active set: wrong-signed sides leave, violated sides enter.
         up &= ~(lam < 0)
