@@ -65,6 +65,7 @@ from lienewton.dynamics.bspline import control_points_for
 from lienewton.dynamics.build import BuiltProblem, build
 from lienewton.models import problem as problems
 from lienewton.models.errors import ProblemError
+from lienewton.solvers import registry
 from lienewton.solvers.result import Result
 
 REFINE_SCHEMA = "lienewton.refine/1"
@@ -316,14 +317,24 @@ def refine(
     def remaining() -> float | None:
         return None if max_time is None else max_time - (time.perf_counter() - start)
 
-    def solve(o, x):
+    spec = registry.get(method)
+    # A knot-inserted plan is a solution of the nearby coarser problem: Newton's augmented
+    # Lagrangian starts from it by Newton's method on the KKT system (its option warm_start;
+    # issue 24: its first subproblem left the acrobot's warm start for another minimum).
+    # Other methods (IPOPT's own warm_start means something else) get nothing.
+    warm = ({"warm_start": True}
+            if spec.options is not None and "warm_start" in spec.options
+            and "hess" in spec.needs and "warm_start" not in minimize_kwargs
+            and minimize_kwargs.get("accelerate", True) is not False else {})  # fmt: skip
+
+    def solve(o, x, level_kw=None):
         t = time.perf_counter()
         # a budget spent while building a level still evaluates its warm start (a run of
         # 0 iterations that ends budget_exhausted) rather than passing a negative max_time
         rem = remaining()
         r = solvers.minimize(o, method=method, x0=x, tol=tol,
                              max_time=None if rem is None else max(rem, 1e-6),
-                             **minimize_kwargs)  # fmt: skip
+                             **minimize_kwargs, **(level_kw or {}))  # fmt: skip
         return r, time.perf_counter() - t
 
     if coarse is None:
@@ -364,7 +375,7 @@ def refine(
             t = time.perf_counter()
             fine, xw = halved_objective(built, x)
             t_build = time.perf_counter() - t
-            r, seconds = solve(fine.objective, xw)
+            r, seconds = solve(fine.objective, xw, warm)
             built, x, result = fine, r.x, r
             levels.append(_level(fine.objective, xw, r, t_build + seconds))
             if progress is not None:

@@ -108,9 +108,12 @@ and modalgconst.f90, for the rules marked ALGENCAN):
 * Acceleration (option ``accelerate``; None: on exactly for ``newton``, whose inner solves
   use the exact Hessian): Newton's method on the KKT system of the guessed active set
   (:mod:`lienewton.solvers.kkt_newton`; Birgin & Martínez 2008, ALGENCAN's acceleration),
-  tried after an outer iteration k ≥ 2 whose V fell by τ, and, for a start the caller gives
-  (``x0`` or ``multipliers0``: a warm start), once at x⁰ before any subproblem, with
-  sign-constrained least-squares multipliers (or ``multipliers0``). It ends the run
+  tried after an outer iteration k ≥ 2 whose V fell by τ, and, with ``warm_start=True``
+  (x0 a solution of a nearby problem: :func:`lienewton.harness.refine.refine` sets it for
+  its knot-inserted levels), once at x⁰ before any subproblem, with sign-constrained
+  least-squares multipliers (or ``multipliers0``). Opt-in, as IPOPT's
+  ``warm_start_init_point``: far from a KKT point it only costs evaluations (measured: a
+  bumped start of the acrobot's multi-start, 2 steps with the KKT residual growing). It ends the run
   CONVERGED only at a point that passes the KKT test below and a second-order check; a
   failed attempt changes nothing (its evaluations are counted in ``nhev``/``nfact``, its
   iterates are not in the history), except at x⁰, where the subproblems go on from the
@@ -316,19 +319,25 @@ class Scaling:
         return cls(max(sf, math.sqrt(np.finfo(float).eps)), sc)
 
 
+def scaled_infeasibility(c: np.ndarray, sides: RowSides, scaling: Scaling | None = None) -> float:
+    """½ Σ (sc·h)² + (sc·g₊)² at c (the squared infeasibility of B&M's ρ formula; sc = 1
+    without ``scaling``). Non-finite c_i count as 0."""
+    sc = 1.0 if scaling is None else scaling.sc
+    c = np.where(np.isfinite(c), c, np.where(sides.eq, sides.upper0, sides.lower0))
+    h = sc * np.where(sides.eq, c - sides.upper0, 0.0)
+    g_up = sc * np.where(sides.up, np.maximum(c - sides.upper0, 0.0), 0.0)
+    g_lo = sc * np.where(sides.lo, np.maximum(sides.lower0 - c, 0.0), 0.0)
+    return 0.5 * float(np.sum(h * h) + np.sum(g_up * g_up) + np.sum(g_lo * g_lo))
+
+
 def initial_penalty(
     f: float, c: np.ndarray, sides: RowSides, scaling: Scaling | None = None
 ) -> float:
     """ρ_1 = 10 max(1, |f|) / max(1, ½ Σ (h² + g₊²)), clipped to :data:`RHO_INIT_RANGE`
     (Birgin & Martínez; ALGENCAN ``comprhoini``), on the scaled problem (sf·f, sc·h,
     sc·g₊) when ``scaling`` is given. Non-finite f or c_i count as 0."""
-    sc = 1.0 if scaling is None else scaling.sc
     sf = 1.0 if scaling is None else scaling.sf
-    c = np.where(np.isfinite(c), c, np.where(sides.eq, sides.upper0, sides.lower0))
-    h = sc * np.where(sides.eq, c - sides.upper0, 0.0)
-    g_up = sc * np.where(sides.up, np.maximum(c - sides.upper0, 0.0), 0.0)
-    g_lo = sc * np.where(sides.lo, np.maximum(sides.lower0 - c, 0.0), 0.0)
-    squared = 0.5 * float(np.sum(h * h) + np.sum(g_up * g_up) + np.sum(g_lo * g_lo))
+    squared = scaled_infeasibility(c, sides, scaling)
     scale = sf * abs(f) if math.isfinite(f) else 0.0
     rho = 10.0 * max(1.0, scale) / max(1.0, squared)
     return float(min(max(rho, RHO_INIT_RANGE[0]), RHO_INIT_RANGE[1]))
@@ -948,6 +957,7 @@ def augmented_lagrangian(
     multipliers0: np.ndarray | None = None,
     scaling: bool = True,
     accelerate: bool | None = None,
+    warm_start: bool = False,
     exact_hessian: bool = False,
 ) -> Result:
     """Minimise a constrained objective by the safeguarded PHR method (module docstring).
@@ -980,6 +990,9 @@ def augmented_lagrangian(
             second (:mod:`lienewton.solvers.kkt_newton`); None for on exactly when the
             inner method uses the exact Hessian (``exact_hessian``), True refused
             otherwise (it would hand a first-order method second derivatives).
+        warm_start: x0 (and ``multipliers0``, if given) is a solution of a nearby problem,
+            e.g. a plan refined by knot insertion: the acceleration is tried there first
+            (module docstring). Needs the acceleration.
         exact_hessian: Set by the method factory: the inner method uses ``hess``.
 
     Returns:
@@ -996,6 +1009,10 @@ def augmented_lagrangian(
                           "and the acceleration is Newton's method on the KKT system "
                           "(newton's option)")  # fmt: skip
     accelerate = exact_hessian if accelerate is None else bool(accelerate)
+    if warm_start and not accelerate:
+        raise SolverError(f"warm_start=True: method {method!r} runs without the acceleration "
+                          "(Newton's method on the KKT system from the warm start; newton's, "
+                          "with accelerate on)")  # fmt: skip
     sides = RowSides.of(cons)
     box, x = start_point(problem, x0)
     n, bandwidth = int(problem.n), problem.bandwidth
@@ -1044,9 +1061,8 @@ def augmented_lagrangian(
     def out_of_time() -> bool:
         return max_time is not None and time.perf_counter() - start >= max_time
 
-    if accelerate and (x0 is not None or multipliers0 is not None):
-        # A start the caller gives is taken as a warm start (e.g. a plan refined by knot
-        # insertion): Newton's method on the KKT system from it, before any subproblem,
+    if warm_start:
+        # Newton's method on the KKT system from the warm start, before any subproblem,
         # whose zero multipliers and first penalty would leave it (module docstring).
         if not scaling:
             f0, g0 = problem.grad(x)

@@ -18,6 +18,8 @@ Lagrangian's acceleration, by relations and against code we did not write.
   that stops inside the acceleration), the refusal of ``accelerate=True`` for the
   first-order methods, and the two-link's accelerated J and active rows against CasADi +
   IPOPT on the same transcription.
+* The warm start: refused without the acceleration, converging at a solution without a
+  subproblem, and passed by ``refine`` to ``newton`` on its knot-inserted levels only.
 """
 
 from __future__ import annotations
@@ -646,3 +648,66 @@ def test_the_accelerated_two_link_meets_casadi_ipopt(two_link):
     assert peer.success, peer.status
     assert result.fun == pytest.approx(peer.cost, rel=1e-8)
     assert _same_active(built.objective.constraints, result.x, peer.constraint_values) == "yes"
+
+
+# -- 7. The warm start -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["bfgs", "steepest_descent"])
+def test_warm_start_is_refused_without_the_acceleration(method):
+    with pytest.raises(SolverError, match=f"warm_start=True: method '{method}'"):
+        solvers.minimize(HS71(), method, tol=1e-6, warm_start=True)
+    with pytest.raises(SolverError, match="warm_start=True: method 'newton'"):
+        solvers.minimize(HS71(), "newton", tol=1e-6, warm_start=True, accelerate=False)
+
+
+def test_a_warm_start_at_a_solution_converges_there_without_a_subproblem():
+    """From the torque-limited two-link's own solution (ctol 1e-9) with ``warm_start=True``
+    the acceleration converges at once: no subproblem (outer_iterations 0), the same J and
+    the same multipliers, and the history is the start and its steps."""
+    from lienewton.dynamics.build import build
+    from lienewton.harness.bench.limits_rows import two_link_problem
+
+    obj = build(two_link_problem()).objective
+    ref = solvers.minimize(obj, "newton", tol=1e-8, ctol=1e-9)
+    assert ref.success
+    seen = []
+    warm = solvers.minimize(obj, "newton", x0=ref.x, tol=1e-8, ctol=1e-9, warm_start=True,
+                            callback=lambda rec, x: seen.append(rec))  # fmt: skip
+    assert warm.success and warm.outer_iterations == 0, warm.message
+    assert "from the start" in warm.detail
+    assert warm.fun == pytest.approx(ref.fun, rel=1e-10)
+    np.testing.assert_allclose(warm.multipliers, ref.multipliers, rtol=1e-5,
+                               atol=1e-6 * np.abs(ref.multipliers).max())  # fmt: skip
+    assert len(warm.history) == warm.nit + 1 and {r.outer for r in warm.history} == {0}
+    assert seen == list(warm.history[:-1])
+    # without warm_start the same start goes through the subproblems
+    cold = solvers.minimize(obj, "newton", x0=ref.x, tol=1e-8, ctol=1e-9)
+    assert cold.success and cold.outer_iterations >= 1
+
+
+def test_refine_passes_warm_start_to_newton_on_its_inserted_levels(monkeypatch):
+    """``refine`` runs level 0 from the problem's guess and its knot-inserted levels of a
+    constrained problem with ``warm_start=True`` for ``newton``, and passes nothing to a
+    first-order method (which would refuse it) or to IPOPT (whose own ``warm_start``
+    option it is not); each refines the torque-limited two-link."""
+    from lienewton.dynamics.build import build
+    from lienewton.harness.bench.limits_rows import two_link_problem
+    from lienewton.harness.refine import refine
+
+    calls = []
+    real = solvers.minimize
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs.get("warm_start"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(solvers, "minimize", spy)
+    built = build(two_link_problem(12))
+    ref = refine(built, rtol=1e-3, method="newton", tol=1e-6, max_levels=2, ctol=1e-8)
+    assert len(ref.levels) == 2 and ref.levels[1].status == "converged"
+    assert calls == [None, True]
+    for method, tol in (("bfgs", 1e-4), ("ipopt", 1e-6)):
+        calls.clear()
+        ref_b = refine(built, rtol=1e-3, method=method, tol=tol, max_levels=2)
+        assert len(ref_b.levels) == 2 and calls == [None, None], method

@@ -237,18 +237,21 @@ def test_acrobot_256_spans_by_ipopt_and_newton_stays_there(acrobot_256):
 @pytest.mark.timeout(900)
 def test_acrobot_256_spans_newton_from_the_knot_inserted_plan(acrobot_256):
     """Newton's augmented Lagrangian from the knot-inserted 128-span plan at 256 spans stays
-    at that minimum, as IPOPT does (previous test): the warm start's acceleration
-    (solvers/kkt_newton.py; the plain PHR loop left it for J = 185.70, docs/underactuated.md).
+    at that minimum, as IPOPT does (previous test), with ``warm_start=True`` (as refine
+    passes it): Newton's method on the KKT system from the warm start (solvers/kkt_newton.py;
+    the plain PHR loop left it for J = 185.70, docs/underactuated.md).
     At tol 1e-6 (the problem's default, as in the previous test) the run converges; at
     tol 1e-9, below this problem's rounding floor of ‖pg_L‖ (about 5e-9 measured), it may
     not converge, but it ends at the same minimum, and a claimed convergence must hold."""
     coarse, fine, x = acrobot_256
-    n = solvers.minimize(fine.objective, method="newton", tol=1e-6, max_iter=5000, x0=x)
+    n = solvers.minimize(fine.objective, method="newton", tol=1e-6, max_iter=5000, x0=x,
+                         warm_start=True)
     print(f"acrobot 256 spans, newton from the knot-inserted plan: {n.status.name} J = "
           f"{n.fun!r}, {n.nit} iterations, {n.outer_iterations} outer; {n.detail}")
     assert n.success and n.constraint_violation <= 1e-6, n.message
     assert abs(n.fun - coarse.fun) <= 1e-3 * coarse.fun
-    tight = solvers.minimize(fine.objective, method="newton", tol=1e-9, max_iter=5000, x0=x)
+    tight = solvers.minimize(fine.objective, method="newton", tol=1e-9, max_iter=5000, x0=x,
+                             warm_start=True)
     print(f"at tol 1e-9: {tight.status.name} J = {tight.fun!r}, |pgL| {tight.grad_norm:.3e}; "
           f"{tight.detail}")
     assert abs(tight.fun - n.fun) <= 1e-6 * n.fun
