@@ -433,18 +433,16 @@ def _crocoddyl_case(bench: Bench, s: Settings, quick: bool) -> None:
     # our ladder
     obj9 = _ladder_objective(peer_cases.COARSEST, peer_cases.LADDER_NODES)
     x9 = obj9.x0
-    tried, hit = [], None
-    for m in cps:
-        obj, x0 = _inserted(obj9, x9, m, peer_cases.LADDER_NODES)
-        rung, _ = _ours_rung(case, mj, obj, x0)
+
+    def our_rung(m):
+        rung, _ = _ours_rung(case, mj, *_inserted(obj9, x9, m, peer_cases.LADDER_NODES))
         rung.answer.rel = abs(rung.answer.J - J_star) / abs(J_star)
-        tried.append(rung)
         bench.progress(f"limits: ours at {m}: J = {rung.answer.J:.10g} "
                        f"({rung.answer.rel:.1e}), {rung.answer.seconds:.3g} s")  # fmt: skip
         add(_rung_row(name, rung))
-        if peers._reached(rung.answer):
-            hit = rung
-            break
+        return rung
+
+    tried, hit = peers.climb(cps, our_rung, lambda r: peers._reached(r.answer))
     ours_rung, ours_hit = (hit or tried[-1]), hit is not None
     ours_at = _inserted(obj9, x9, ours_rung.answer.resolution, peer_cases.LADDER_NODES)
     if why:
@@ -452,22 +450,20 @@ def _crocoddyl_case(bench: Bench, s: Settings, quick: bool) -> None:
         return
     initial = case.initial()
     _gravity_rows(bench, python, case, mj, ours_at, max(Ns), timeout)
-    box_tried, box_hit = [], None
-    for N in Ns:
-        try:
-            rung, out = _box_rung(python, case, mj, N, initial, timeout)
-        except peer_measure.PeerError as e:
-            add(Row(SECTION, name, BOX_FDDP, "solve", x=N, status="failed", note=str(e)))
-            break
+
+    def box_rung(N):
+        rung, out = _box_rung(python, case, mj, N, initial, timeout)
         rung.answer.rel = abs(rung.answer.J - J_star) / abs(J_star)
-        box_tried.append(rung)
         bench.progress(f"limits: {BOX_FDDP} N={N}: J = {rung.answer.J:.10g} "
                        f"({rung.answer.rel:.1e}), {rung.answer.seconds:.3g} s, "
                        f"{rung.answer.iterations} it, {rung.answer.status}")  # fmt: skip
         add(_rung_row(name, rung, note=peers._versions(out["versions"])))
-        if peers._reached(rung.answer):
-            box_hit = rung
-            break
+        return rung
+
+    def failed(N, e):
+        add(Row(SECTION, name, BOX_FDDP, "solve", x=N, status="failed", note=str(e)))
+
+    box_tried, box_hit = peers.climb(Ns, box_rung, lambda r: peers._reached(r.answer), failed)
     if not box_tried:
         return
     box_rung = box_hit or box_tried[-1]

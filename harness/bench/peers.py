@@ -261,6 +261,34 @@ def _reached(a: Answer) -> bool:
     return a.status == "converged" and a.rel <= ACCURACY and a.replay_end <= REPLAY_TOL
 
 
+def climb(rungs, solve_rung: Callable, reached: Callable, on_error: Callable | None = None):
+    """Climb a resolution ladder to the first rung at equal accuracy: the one loop of the
+    ``peers``, ``limits`` and ``underactuated`` sections.
+
+    Args:
+        rungs: the resolutions, coarsest first.
+        solve_rung: ``solve_rung(rung) -> answer``, which also reports it (rows, progress).
+        reached: ``reached(answer) -> bool``, equal accuracy.
+        on_error: ``on_error(rung, error)`` for a :class:`peer_measure.PeerError`, which
+            ends the climb; None lets it propagate.
+    Returns:
+        (the answers in order, the first that reached equal accuracy or None).
+    """
+    tried = []
+    for rung in rungs:
+        try:
+            a = solve_rung(rung)
+        except peer_measure.PeerError as e:
+            if on_error is None:
+                raise
+            on_error(rung, e)
+            break
+        tried.append(a)
+        if reached(a):
+            return tried, a
+    return tried, None
+
+
 def measure_case(case, python, s: PeerSettings, make_row, progress) -> list:
     rows = []
     add = rows.append
@@ -311,34 +339,26 @@ def measure_case(case, python, s: PeerSettings, make_row, progress) -> list:
     # 3–4. ladders
     results: dict[str, tuple[Answer, bool, list[Answer]]] = {}
     ladder = case.ladder(s.control_points, model)
-    tried = []
-    for cp in s.control_points:
-        obj, x0 = ladder[cp]
-        a, _ = ours(case, m, obj, x0)
+
+    def our_rung(cp):
+        a, _ = ours(case, m, *ladder[cp])
         a.rel = abs(a.J - J_star) / abs(J_star)
-        tried.append(a)
         progress(f"peers: {case.name} ours at {cp}: J = {a.J:.10g} ({a.rel:.1e}), "
                  f"{a.seconds:.3g} s")
         add(_answer_row(make_row, case.name, a))
-        if _reached(a):
-            results[OURS] = (a, True, tried)
-            break
-    else:
-        results[OURS] = (tried[-1], False, tried)
+        return a
+
+    tried, hit = climb(s.control_points, our_rung, _reached)
+    results[OURS] = (hit or tried[-1], hit is not None, tried)
     ours_at = ladder[results[OURS][0].resolution]
     initial = case.initial()
     for label, peer, integ in PEER_METHODS:
         if peer not in usable:
             continue
-        tried, hit = [], None
-        for N in dict(s.ladders).get(label, ()):
-            try:
-                a, out = peer_answer(python, case, m, label, peer, integ, N, s, initial)
-            except peer_measure.PeerError as e:
-                add(_row(make_row, case.name, label, "solve", x=N, status="failed", note=str(e)))
-                break
+
+        def peer_rung(N, label=label, peer=peer, integ=integ):
+            a, out = peer_answer(python, case, m, label, peer, integ, N, s, initial)
             a.rel = abs(a.J - J_star) / abs(J_star)
-            tried.append(a)
             progress(f"peers: {case.name} {label} N={N}: J = {a.J:.10g} ({a.rel:.1e}), "
                      f"{a.seconds:.3g} s, {a.iterations} it, {a.status}")  # fmt: skip
             crossed = a.rel <= ACCURACY and not _reached(a)
@@ -346,9 +366,12 @@ def measure_case(case, python, s: PeerSettings, make_row, progress) -> list:
                 ([f"J within {ACCURACY:g} of J* but not counted (replay end error > "
                   f"{REPLAY_TOL:g} or not converged)"] if crossed else [])
                 + [_versions(out["versions"])])))  # fmt: skip
-            if _reached(a):
-                hit = a
-                break
+            return a
+
+        def failed(N, e, label=label):
+            add(_row(make_row, case.name, label, "solve", x=N, status="failed", note=str(e)))
+
+        tried, hit = climb(dict(s.ladders).get(label, ()), peer_rung, _reached, failed)
         if not tried:
             continue
         results[label] = (hit or tried[-1], hit is not None, tried)

@@ -48,7 +48,7 @@ import mujoco
 import numpy as np
 
 from lienewton.harness.bench import peer_measure
-from lienewton.harness.bench.peers import available, peer_python
+from lienewton.harness.bench.peers import available, climb, peer_python
 
 SCRIPT = Path(__file__).with_name("peer_drake_swingup_script.py")
 ACCURACY = 1e-4  # |J − J*| ≤ ACCURACY |J*|
@@ -258,6 +258,21 @@ def _answer_row(make_row, case, a: Answer, quantity="solve", note="", repeats=1)
                 note="; ".join(n for n in (text, note) if n))  # fmt: skip
 
 
+def _is_reached(a: Answer) -> bool:
+    return a.reached
+
+
+def _climbed(climbed, chosen: dict, rows: list, make_row, name: str) -> None:
+    """Record a ladder's outcome (``peers.climb``'s): the rung at equal accuracy in
+    ``chosen``, or a row for the finest rung that did not get there."""
+    tried, hit = climbed
+    if hit is not None:
+        chosen[hit.method] = hit
+    elif tried:
+        rows.append(_answer_row(make_row, name, tried[-1], "solve at equal accuracy",
+                                "did not reach equal accuracy within the ladder"))  # fmt: skip
+
+
 def measure_case(case, python, s: SwingupSettings, make_row, progress) -> list:
     from lienewton.dynamics.build import build
     from lienewton.harness.refine import refine
@@ -304,41 +319,32 @@ def measure_case(case, python, s: SwingupSettings, make_row, progress) -> list:
     # 3. ladders
     chosen: dict[str, Answer] = {}
     for method in s.methods:
-        last = None
-        for S in spans_ladder:
-            built = build(problem.replace(spans=S, control_points=None))
-            a, _ = ours(built, m, method, s)
+
+        def our_rung(S, method=method):
+            a, _ = ours(build(problem.replace(spans=S, control_points=None)), m, method, s)
             a.rel = abs(a.J - J_star) / abs(J_star)
             progress(f"underactuated: {name} {a.method} {S} spans: J = {a.J:.10g} "
                      f"({a.rel:.1e}), defect {a.defect:.1e}, {a.seconds:.3g} s")
             rows.append(_answer_row(make_row, name, a))
-            last = a
-            if a.reached:
-                chosen[a.method] = a
-                break
-        if last is not None and a.method not in chosen:
-            rows.append(_answer_row(make_row, name, last, "solve at equal accuracy",
-                                    "did not reach equal accuracy within the ladder"))
+            return a
+
+        _climbed(climb(spans_ladder, our_rung, _is_reached), chosen, rows, make_row, name)
     if drake_ok:
-        last = None
-        for N in drake_ladder:
-            try:
-                a = drake(python, built0, m, N, s, gear)
-            except peer_measure.PeerError as e:
-                rows.append(_row(make_row, name, "drake dircol ipopt", "solve", x=N,
-                                 status="failed", note=str(e)))  # fmt: skip
-                break
+
+        def drake_rung(N):
+            a = drake(python, built0, m, N, s, gear)
             a.rel = abs(a.J - J_star) / abs(J_star)
             progress(f"underactuated: {name} drake N = {N}: J = {a.J:.10g} ({a.rel:.1e}), "
                      f"defect {a.defect:.1e}, {a.seconds:.3g} s, {a.status}")
             rows.append(_answer_row(make_row, name, a))
-            last = a
-            if a.reached:
-                chosen[a.method] = a
-                break
-        if last is not None and last.method not in chosen:
-            rows.append(_answer_row(make_row, name, last, "solve at equal accuracy",
-                                    "did not reach equal accuracy within the ladder"))
+            return a
+
+        def failed(N, e):
+            rows.append(_row(make_row, name, "drake dircol ipopt", "solve", x=N,
+                             status="failed", note=str(e)))  # fmt: skip
+
+        _climbed(climb(drake_ladder, drake_rung, _is_reached, failed), chosen, rows, make_row,
+                 name)  # fmt: skip
     # 4. the same minimum, paired times, ratios
     peer = chosen.get("drake dircol ipopt")
     mine = [a for k, a in chosen.items() if k.startswith("ours")]

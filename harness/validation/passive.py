@@ -103,8 +103,10 @@ def _passive_map(built) -> np.ndarray:
     return built.actuation.passive @ E.T
 
 
-def passive_values(built, x, t) -> np.ndarray:
-    """τ_p (T, p) at times t (T,) by MuJoCo's terms (module docstring)."""
+def _passive_rows(built, x, t, force) -> np.ndarray:
+    """τ_p (T, p) = Nᵀ Eᵀ (force(m, d, q, q̇, q̈) − τ_ext) at times t (T,): the one loop of
+    :func:`passive_values` and :func:`qfrc_inverse_passive`, which differ in the
+    generalised force (MuJoCo's terms or ``mj_inverse``'s ``qfrc_inverse``)."""
     obj = built.objective
     m, d = dense_model(built)
     q, qd, qdd = obj.joint_states(x, np.asarray(t, dtype=float))
@@ -112,9 +114,24 @@ def passive_values(built, x, t) -> np.ndarray:
     ext = external_torques(built)
     out = np.empty((q.shape[0], K.shape[0]))
     for s in range(q.shape[0]):
-        _, _, rne, passive = equality_terms(m, d, q[s], qd[s], qdd[s])
-        out[s] = K @ (rne - passive - ext)
+        out[s] = K @ (force(m, d, q[s], qd[s], qdd[s]) - ext)
     return out
+
+
+def _equality_force(m, d, q, qd, qdd) -> np.ndarray:
+    _, _, rne, passive = equality_terms(m, d, q, qd, qdd)
+    return rne - passive
+
+
+def _inverse_force(m, d, q, qd, qdd) -> np.ndarray:
+    d.qpos[:], d.qvel[:], d.qacc[:] = q, qd, qdd
+    mujoco.mj_inverse(m, d)
+    return d.qfrc_inverse
+
+
+def passive_values(built, x, t) -> np.ndarray:
+    """τ_p (T, p) at times t (T,) by MuJoCo's terms (module docstring)."""
+    return _passive_rows(built, x, t, _equality_force)
 
 
 def collocation_times(built) -> np.ndarray:
@@ -173,17 +190,7 @@ def qfrc_inverse_passive(built, x, t) -> np.ndarray:
     """τ_p (T, p) from ``mj_inverse``'s ``qfrc_inverse`` itself (armature, damping and
     springs included) on a tree without equalities: the tests' independent check of the
     rows at the optimum."""
-    obj = built.objective
-    m, d = dense_model(built)
-    q, qd, qdd = obj.joint_states(x, np.asarray(t, dtype=float))
-    K = _passive_map(built)
-    ext = external_torques(built)
-    out = np.empty((q.shape[0], K.shape[0]))
-    for s in range(q.shape[0]):
-        d.qpos[:], d.qvel[:], d.qacc[:] = q[s], qd[s], qdd[s]
-        mujoco.mj_inverse(m, d)
-        out[s] = K @ (d.qfrc_inverse - ext)
-    return out
+    return _passive_rows(built, x, t, _inverse_force)
 
 
 def notes(built, x) -> list[str]:
