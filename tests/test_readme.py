@@ -14,30 +14,13 @@ import shlex
 from pathlib import Path
 
 import pytest
+from mdsections import code_blocks, page_section
 from regression import ARX5, FOURBAR, TWO_LINK_J
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DOCS = ROOT / "docs"
 PAPER_RECORD = DOCS / "record" / "paper" / "summary.md"
-
-
-def _section(path: Path, heading: str) -> str:
-    """The text of ``path`` under ``heading`` (a whole line), up to the next heading of the
-    same or a higher level outside a code block."""
-    lines = path.read_text().split("\n")
-    start = lines.index(heading) + 1
-    level, fenced = heading.split(" ", 1)[0], False
-    for end in range(start, len(lines)):
-        fenced ^= lines[end].startswith("```")
-        mark = lines[end].split(" ", 1)[0]
-        if not fenced and mark and set(mark) == {"#"} and len(mark) <= len(level):
-            return "\n".join(lines[start:end])
-    return "\n".join(lines[start:])
-
-
-def _blocks(text: str, lang: str = "") -> list[str]:
-    return re.findall(rf"```{lang}\n(.*?)```", text, re.S)
 
 
 def _require_robosuite_models() -> None:
@@ -50,7 +33,7 @@ def _require_robosuite_models() -> None:
 def test_readme_python_in_five_lines_runs():
     """The README's "Python in five lines" is five lines of code, and the top-level API gives
     the two-link optimum and a PASS verdict."""
-    (block,) = _blocks(_section(README, "## Python in five lines"), "python")
+    (block,) = code_blocks(page_section(README, "## Python in five lines"), "python")
     assert len([line for line in block.splitlines() if line.strip()]) == 5
     namespace: dict = {}
     exec(compile(block, str(README), "exec"), namespace)  # noqa: S102
@@ -61,7 +44,7 @@ def test_readme_python_in_five_lines_runs():
 
 
 def test_guide_python_example_runs():
-    blocks = _blocks(_section(DOCS / "guide.md", "## Using it from Python"), "python")
+    blocks = code_blocks(page_section(DOCS / "guide.md", "## Using it from Python"), "python")
     assert blocks, "docs/guide.md has no Python example"
     namespace: dict = {}
     exec(compile(blocks[0], str(DOCS / "guide.md"), "exec"), namespace)  # noqa: S102
@@ -78,9 +61,9 @@ def test_four_bar_example_solves_and_validates(tmp_path):
     from lienewton.models.problem import load_problem
     from lienewton.solvers import minimize
 
-    section = _section(DOCS / "problem_format.md", "### Worked example: a four-bar linkage")
-    xml = _blocks(section, "xml")[0]
-    toml = _blocks(section, "toml")[0]
+    section = page_section(DOCS / "problem_format.md", "### Worked example: a four-bar linkage")
+    xml = code_blocks(section, "xml")[0]
+    toml = code_blocks(section, "toml")[0]
     (tmp_path / "fourbar.xml").write_text(xml)
     (tmp_path / "fourbar.toml").write_text(toml)
     built = build(load_problem(tmp_path / "fourbar.toml"))
@@ -110,7 +93,7 @@ def test_own_robot_walkthrough(tmp_path, capsys):
     assert "frictionloss=0.001 is not supported" in out and 'ignore = ["frictionloss"]' in out
     assert main(["info", spec, "--ignore", "frictionloss"]) == 0
     capsys.readouterr()
-    toml = _blocks(section, "toml")[0]
+    toml = code_blocks(section, "toml")[0]
     path = tmp_path / "arx5.toml"
     path.write_text(toml)
     assert main(["solve", str(path)]) == 0  # newton by default
@@ -130,7 +113,7 @@ def test_readme_tour_runs_as_written(tmp_path, capsys, monkeypatch):
     from lienewton.harness.cli.app import main
 
     _require_robosuite_models()
-    (block,) = _blocks(_section(README, "## A two-minute tour on a real arm"))
+    (block,) = code_blocks(page_section(README, "## A two-minute tour on a real arm"))
     lines = [line.split("#", 1) for line in block.splitlines() if "/lienewton " in line]
     assert [shlex.split(cmd)[1] for cmd, *_ in lines] == ["solve", "validate", "report"]
     monkeypatch.chdir(ROOT)  # the tour's paths are relative to the checkout
@@ -158,7 +141,7 @@ def _record_table(header: str) -> str:
 
 def test_results_paper_tables_are_the_recorded_run():
     """docs/results.md's `lienewton paper` tables are copied from docs/record/paper/summary.md."""
-    section = _section(DOCS / "results.md", "## What `lienewton paper` prints")
+    section = page_section(DOCS / "results.md", "## What `lienewton paper` prints")
     for header in ("| Problem | Algorithm | Paper: iterations", "| Problem | Bundled ctrl pts"):
         assert _record_table(header) in section, f"the table {header!r} is not the record's"
 
@@ -166,7 +149,7 @@ def test_results_paper_tables_are_the_recorded_run():
 def test_readme_headline_paper_rows_are_the_recorded_run():
     """The README's headline table is the record's header and some of its rows, verbatim."""
     table = _record_table("| Problem | Algorithm | Paper: iterations").splitlines()
-    section = _section(README, "## Headline figures")
+    section = page_section(README, "## Headline figures")
     ours = [line for line in section.splitlines() if line.startswith("| ")]
     start = ours.index(table[0])
     rows = []
@@ -182,8 +165,8 @@ def test_readme_headline_paper_rows_are_the_recorded_run():
 def test_readme_limits_excerpt_is_the_reaching_problem_and_its_figures_are_the_docs():
     """The README's "Limits and targets" TOML lines are lines of the problem file the
     reaching test runs, and its before/after J are docs/limits.md's measured table."""
-    text = _section(README, "## Limits and targets")
-    (block,) = _blocks(text, "toml")
+    text = page_section(README, "## Limits and targets")
+    (block,) = code_blocks(text, "toml")
     problem = (ROOT / "models" / "robots" / "panda_reach.toml").read_text().splitlines()
     for line in block.splitlines():
         assert not line.strip() or line in problem, line

@@ -18,6 +18,7 @@ import shlex
 from pathlib import Path
 
 import pytest
+from mdsections import code_blocks, page_section
 
 from lienewton.harness.cli.app import main
 from lienewton.harness.cli.common import NOT_CONVERGED_EXIT
@@ -32,23 +33,9 @@ UNDERACTUATED = ROOT / "docs" / "underactuated.md"
 REPORT_FILES = ("summary.md", "results.csv", "iterations.csv", "manifest.json", "recording.rrd")
 
 
-def _section(path: Path, heading: str) -> str:
-    """The text of ``path`` under ``heading`` (a whole line) up to the next heading of the
-    same or a higher level outside a code block."""
-    lines = path.read_text().split("\n")
-    start = lines.index(heading) + 1
-    level, fenced = heading.split(" ", 1)[0], False
-    for end in range(start, len(lines)):
-        fenced ^= lines[end].startswith("```")
-        mark = lines[end].split(" ", 1)[0]
-        if not fenced and mark and set(mark) == {"#"} and len(mark) <= len(level):
-            return "\n".join(lines[start:end])
-    return "\n".join(lines[start:])
-
-
 def _commands(section: str) -> list[tuple[list[str], str]]:
     """The section's one code block as (arguments after `lienewton`, comment) per line."""
-    (block,) = re.findall(r"```\n(.*?)```", section, re.S)
+    (block,) = code_blocks(section)
     out = []
     for line in block.splitlines():
         if "/lienewton " not in line:
@@ -111,7 +98,7 @@ def test_readme_acrobot_runs_as_written(tmp_path, capsys, monkeypatch):
     Lagrangian converges to the J the comment gives, validate says FAIL because MuJoCo clamps
     the 2 N·m motor (the text's reason), with the passive torque the text quotes."""
     _require_dm_control()
-    section = _section(README, "## Underactuated systems")
+    section = page_section(README, "## Underactuated systems")
     commands = _commands(section)
     assert [args[0] for args, _ in commands] == ["info", "solve", "validate", "report"]
     monkeypatch.chdir(ROOT)  # the commands' paths are relative to the checkout
@@ -162,7 +149,7 @@ def test_cartpole_walkthrough_runs_as_written(tmp_path, capsys, monkeypatch):
     passes, decided by the windowed replay, with the passive torque and defects the text
     quotes."""
     _require_dm_control()
-    section = _section(UNDERACTUATED, "## Walkthrough: the cart-pole from `info` to `report`")
+    section = page_section(UNDERACTUATED, "## Walkthrough: the cart-pole from `info` to `report`")
     text = " ".join(section.split())
     commands = _commands(section)
     assert [args[0] for args, _ in commands] == ["info", "solve", "validate", "report"]
