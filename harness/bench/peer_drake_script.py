@@ -1,7 +1,8 @@
 """Drake DirectCollocation + IPOPT peer, run as a plain script in the peer environment.
 
 ``python peer_drake_script.py < spec.json > answer.json``; it imports nothing from
-lienewton and downloads nothing.  The spec and answer are the Crocoddyl script's
+lienewton (only its sibling ``peer_drake_common.py``, from its own directory) and downloads
+nothing.  The spec and answer are the Crocoddyl script's
 (``peer_crocoddyl_script.py``), but for these keys:
 
 * the model is a continuous-time ``MultibodyPlant`` (time step 0) parsed from the MJCF or
@@ -27,25 +28,12 @@ lienewton and downloads nothing.  The spec and answer are the Crocoddyl script's
 Every answer carries ``versions`` (drake, numpy).
 """
 
-import json
 import os
-import re
-import sys
 import tempfile
 import time
-from importlib import metadata
 
 import numpy as np
-
-
-def versions() -> dict:
-    out = {}
-    for dist in ("drake", "numpy"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = "not installed"
-    return out
+from peer_drake_common import interp, ipopt_iterations, run
 
 
 def plant_for(spec):
@@ -121,20 +109,6 @@ def check(spec):
     return {"tau": out, "gravity": plant.gravity_field().gravity_vector().tolist()}
 
 
-def interp(t_src, values, t):
-    values = np.asarray(values, float)
-    return np.column_stack([np.interp(t, t_src, values[:, j]) for j in range(values.shape[1])])
-
-
-def ipopt_iterations(path: str) -> int | None:
-    try:
-        text = open(path).read()
-    except OSError:
-        return None
-    found = re.findall(r"Number of Iterations\.+:\s*(\d+)", text)
-    return int(found[-1]) if found else None
-
-
 def solve(spec):
     from pydrake.planning import DirectCollocation
     from pydrake.solvers import IpoptSolver, SolverOptions
@@ -201,12 +175,5 @@ def solve(spec):
     }
 
 
-def main():
-    spec = json.load(sys.stdin)
-    out = check(spec) if spec["mode"] == "check" else solve(spec)
-    out["versions"] = versions()
-    json.dump(out, sys.stdout)
-
-
 if __name__ == "__main__":
-    main()
+    run(check, solve)

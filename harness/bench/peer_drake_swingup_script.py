@@ -2,7 +2,8 @@
 the peer environment (issue 24's bench; ``harness/bench/swingup_rows.py``).
 
 ``python peer_drake_swingup_script.py < spec.json > answer.json``; it imports nothing from
-lienewton and downloads nothing.  Drake parses the MJCF itself into a continuous-time
+lienewton (only its sibling ``peer_drake_common.py``, from its own directory) and downloads
+nothing.  Drake parses the MJCF itself into a continuous-time
 ``MultibodyPlant`` (time step 0; joint damping as the file gives it); its actuation input
 is the plant's own (one entry per ``<motor>``), with its effort limit lifted: Drake's MJCF
 parser turns ``ctrlrange`` into an effort limit that the plant clamps u to, and does not
@@ -32,25 +33,12 @@ applies gear × ctrl ≤ 10 N), so the bounds are the spec's constraints instead
 Every answer carries ``versions`` (drake, numpy).
 """
 
-import json
 import os
-import re
-import sys
 import tempfile
 import time
-from importlib import metadata
 
 import numpy as np
-
-
-def versions() -> dict:
-    out = {}
-    for dist in ("drake", "numpy"):
-        try:
-            out[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            out[dist] = "not installed"
-    return out
+from peer_drake_common import interp, ipopt_iterations, run
 
 
 def plant_for(spec):
@@ -107,20 +95,6 @@ def check(spec):
             cols = [np.linalg.solve(Minv, accel(e, np.zeros(n)) - a0) for e in np.eye(nu)]
             actuation = np.column_stack(cols)[perm].tolist()
     return {"tau": out, "actuation": actuation}
-
-
-def interp(t_src, values, t):
-    values = np.asarray(values, float).reshape(len(t_src), -1)
-    return np.column_stack([np.interp(t, t_src, values[:, j]) for j in range(values.shape[1])])
-
-
-def ipopt_iterations(path: str) -> int | None:
-    try:
-        text = open(path).read()
-    except OSError:
-        return None
-    found = re.findall(r"Number of Iterations\.+:\s*(\d+)", text)
-    return int(found[-1]) if found else None
 
 
 def solve(spec):
@@ -189,12 +163,5 @@ def solve(spec):
     }
 
 
-def main():
-    spec = json.load(sys.stdin)
-    out = check(spec) if spec["mode"] == "check" else solve(spec)
-    out["versions"] = versions()
-    json.dump(out, sys.stdout)
-
-
 if __name__ == "__main__":
-    main()
+    run(check, solve)
