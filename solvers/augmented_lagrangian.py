@@ -319,25 +319,19 @@ class Scaling:
         return cls(max(sf, math.sqrt(np.finfo(float).eps)), sc)
 
 
-def scaled_infeasibility(c: np.ndarray, sides: RowSides, scaling: Scaling | None = None) -> float:
-    """½ Σ (sc·h)² + (sc·g₊)² at c (the squared infeasibility of B&M's ρ formula; sc = 1
-    without ``scaling``). Non-finite c_i count as 0."""
-    sc = 1.0 if scaling is None else scaling.sc
-    c = np.where(np.isfinite(c), c, np.where(sides.eq, sides.upper0, sides.lower0))
-    h = sc * np.where(sides.eq, c - sides.upper0, 0.0)
-    g_up = sc * np.where(sides.up, np.maximum(c - sides.upper0, 0.0), 0.0)
-    g_lo = sc * np.where(sides.lo, np.maximum(sides.lower0 - c, 0.0), 0.0)
-    return 0.5 * float(np.sum(h * h) + np.sum(g_up * g_up) + np.sum(g_lo * g_lo))
-
-
 def initial_penalty(
     f: float, c: np.ndarray, sides: RowSides, scaling: Scaling | None = None
 ) -> float:
     """ρ_1 = 10 max(1, |f|) / max(1, ½ Σ (h² + g₊²)), clipped to :data:`RHO_INIT_RANGE`
     (Birgin & Martínez; ALGENCAN ``comprhoini``), on the scaled problem (sf·f, sc·h,
     sc·g₊) when ``scaling`` is given. Non-finite f or c_i count as 0."""
+    sc = 1.0 if scaling is None else scaling.sc
     sf = 1.0 if scaling is None else scaling.sf
-    squared = scaled_infeasibility(c, sides, scaling)
+    c = np.where(np.isfinite(c), c, np.where(sides.eq, sides.upper0, sides.lower0))
+    h = sc * np.where(sides.eq, c - sides.upper0, 0.0)
+    g_up = sc * np.where(sides.up, np.maximum(c - sides.upper0, 0.0), 0.0)
+    g_lo = sc * np.where(sides.lo, np.maximum(sides.lower0 - c, 0.0), 0.0)
+    squared = 0.5 * float(np.sum(h * h) + np.sum(g_up * g_up) + np.sum(g_lo * g_lo))
     scale = sf * abs(f) if math.isfinite(f) else 0.0
     rho = 10.0 * max(1.0, scale) / max(1.0, squared)
     return float(min(max(rho, RHO_INIT_RANGE[0]), RHO_INIT_RANGE[1]))
@@ -738,38 +732,34 @@ def measure(sub: Subproblem, point: Point, x: np.ndarray, box: Box, outer: int,
                     scale, elapsed)  # fmt: skip
 
 
-def _accelerated_snapshot(snap: Snapshot, acc: Accelerated, sides: RowSides,
+def _kkt_snapshot(outer: int, x: np.ndarray, f: float, g: np.ndarray, c: np.ndarray,
+                  Jc: scipy.sparse.csr_array, lam: np.ndarray, sides: RowSides, box: Box,
+                  elapsed: float) -> Snapshot:  # fmt: skip
+    """The KKT measures at a point reached by the acceleration, with its multipliers λ
+    (our sign convention; the side multipliers split from them, B&M's V unknown)."""
+    stat, viol, comp, _ = kkt_measures(box, sides, x, g, c, Jc, lam)
+    return Snapshot(outer, x.copy(), f, g + rmatvec(Jc, lam), stat,
+                    violation(c, sides.lower, sides.upper), viol, comp, lam,
+                    np.where(sides.eq, lam, 0.0), np.maximum(lam, 0.0) * sides.up,
+                    np.maximum(-lam, 0.0) * sides.lo, math.nan, math.nan, elapsed)  # fmt: skip
+
+
+def _accelerated_snapshot(acc: Accelerated, outer: int, sides: RowSides, box: Box,
                           elapsed: float) -> Snapshot:  # fmt: skip
-    """The KKT measures at a successful acceleration's point (its λ in ``multipliers``)."""
-    return dataclasses.replace(
-        snap, x=acc.x.copy(), f=acc.f, grad=acc.g + rmatvec(acc.Jc, acc.multipliers),
-        stationarity=acc.stationarity, rows=violation(acc.c, sides.lower, sides.upper),
-        violation=acc.violation, complementarity=acc.complementarity,
-        multipliers=acc.multipliers, elapsed=elapsed,
-    )  # fmt: skip
+    """The KKT measures at a successful acceleration's last point."""
+    return _kkt_snapshot(outer, acc.x, acc.f, acc.g, acc.c, acc.Jc, acc.multipliers, sides,
+                         box, elapsed)  # fmt: skip
 
 
-def _stopped_snapshot(
-    problem: Objective,
-    cons: Constraints,
-    sides: RowSides,
-    box: Box,
-    step: Step,
-    outer: int,
-    elapsed: float,
-) -> tuple[Snapshot, Point]:
+def _stopped_snapshot(problem: Objective, cons: Constraints, sides: RowSides, box: Box,
+                      step: Step, outer: int, elapsed: float) -> Snapshot:  # fmt: skip
     """The KKT measures at an acceleration step where the callback stopped the run (J, ∇J,
     c and Jc evaluated there again: the step kept only its summary)."""
     f, g = problem.grad(step.x)
     c, Jc = cons.jacobian(step.x)
-    f, g, c, Jc = float(f), np.asarray(g, dtype=float), np.asarray(c, dtype=float), as_csr(Jc)
-    lam = step.multipliers
-    stat, viol, comp, _ = kkt_measures(box, sides, step.x, g, c, Jc, lam)
-    snap = Snapshot(outer, step.x.copy(), f, g + rmatvec(Jc, lam), stat,
-                    violation(c, sides.lower, sides.upper), viol, comp, lam,
-                    np.where(sides.eq, lam, 0.0), np.maximum(lam, 0.0) * sides.up,
-                    np.maximum(-lam, 0.0) * sides.lo, math.nan, math.nan, elapsed)  # fmt: skip
-    return snap, Point(f, c, g, Jc)
+    return _kkt_snapshot(outer, step.x, float(f), np.asarray(g, dtype=float),
+                         np.asarray(c, dtype=float), as_csr(Jc), step.multipliers, sides, box,
+                         elapsed)  # fmt: skip
 
 
 def kkt_by_least_squares(
@@ -791,19 +781,8 @@ def kkt_by_least_squares(
     at_lower, at_upper = box.at_bounds(snap.x)
     lam = least_squares_multipliers(point.g, point.Jc, point.c, sides, ~(at_lower | at_upper),
                                     ctol)  # fmt: skip
-    grad = point.g + point.Jc.T @ lam
-    stationarity = float(np.linalg.norm(box.projected_gradient(snap.x, grad)))
-    c = point.c
-    slack_up = np.where(sides.up, sides.upper0 - c, 0.0)
-    slack_lo = np.where(sides.lo, c - sides.lower0, 0.0)
-    comp = float(
-        max(
-            np.max(np.abs(np.minimum(np.maximum(lam, 0.0), slack_up)), initial=0.0,
-                   where=sides.up),
-            np.max(np.abs(np.minimum(np.maximum(-lam, 0.0), slack_lo)), initial=0.0,
-                   where=sides.lo),
-        )
-    )  # fmt: skip
+    stationarity, _, comp, _ = kkt_measures(box, sides, snap.x, point.g, point.c, point.Jc, lam)
+    grad = point.g + rmatvec(point.Jc, lam)
     return dataclasses.replace(snap, grad=grad, stationarity=stationarity, complementarity=comp,
                                multipliers=lam)  # fmt: skip
 
@@ -1106,8 +1085,8 @@ def augmented_lagrangian(
             stop_at = log.steps(acc.steps, (0, nfev, ngev, nhev - acc.evaluations + 1),
                                 elapsed, final=acc.success)  # fmt: skip
             if stop_at is not None:
-                snap, _ = _stopped_snapshot(problem, cons, sides, box, acc.steps[stop_at - 1],
-                                            0, time.perf_counter() - start)  # fmt: skip
+                snap = _stopped_snapshot(problem, cons, sides, box, acc.steps[stop_at - 1], 0,
+                                         time.perf_counter() - start)  # fmt: skip
                 return _result(
                     snap, snap, Status.CALLBACK_STOP, "the callback asked to stop", box,
                     cons_label=label, method=method, start=start,
@@ -1116,13 +1095,7 @@ def augmented_lagrangian(
                 )  # fmt: skip
             nit = len(acc.steps)
         if acc.success and acc.start is not None:
-            lam_acc = acc.multipliers
-            snap = Snapshot(0, acc.x.copy(), acc.f, acc.g + rmatvec(acc.Jc, lam_acc),
-                            acc.stationarity, violation(acc.c, sides.lower, sides.upper),
-                            acc.violation, acc.complementarity, lam_acc,
-                            np.where(sides.eq, lam_acc, 0.0), np.maximum(lam_acc, 0.0) * sides.up,
-                            np.maximum(-lam_acc, 0.0) * sides.lo, math.nan, math.nan,
-                            elapsed)  # fmt: skip
+            snap = _accelerated_snapshot(acc, 0, sides, box, elapsed)
             detail = (f"KKT by Newton's method on the active set's KKT system from the start "
                       f"({len(acc.steps)} steps, no subproblem)")  # fmt: skip
             return _result(
@@ -1216,14 +1189,13 @@ def augmented_lagrangian(
                 stop_at = log.steps(acc.steps, (nit, nfev, ngev, nhev - acc.evaluations + 1),
                                     time.perf_counter() - start)  # fmt: skip
                 if stop_at is not None:
-                    snap, point = _stopped_snapshot(problem, cons, sides, box,
-                                                    acc.steps[stop_at - 1], outer,
-                                                    time.perf_counter() - start)  # fmt: skip
+                    snap = _stopped_snapshot(problem, cons, sides, box, acc.steps[stop_at - 1],
+                                             outer, time.perf_counter() - start)  # fmt: skip
                     nit, ngev, x = nit + stop_at, ngev + 1, snap.x
                     status, detail = Status.CALLBACK_STOP, "the callback asked to stop"
                     break
                 nit += len(acc.steps)
-                snap = _accelerated_snapshot(snap, acc, sides, time.perf_counter() - start)
+                snap = _accelerated_snapshot(acc, outer, sides, box, time.perf_counter() - start)
                 best = _better(best, snap, ctol)
                 x = acc.x
                 converged = True

@@ -184,6 +184,18 @@ def _sparse_hessian(H: Hessian) -> scipy.sparse.csc_array:
     return scipy.sparse.csc_array(np.asarray(H))
 
 
+def _dense_kkt(H: Hessian, JAF: scipy.sparse.csr_array, idx: np.ndarray) -> np.ndarray:
+    """[H_FF J_AFᵀ; J_AF 0] dense, shape (n_F + a, n_F + a), F = ``idx``."""
+    nf, a = idx.size, JAF.shape[0]
+    Hd = H.to_dense() if isinstance(H, BandedHessian) else np.asarray(H)
+    K = np.zeros((nf + a, nf + a))
+    K[:nf, :nf] = Hd[np.ix_(idx, idx)]
+    Jd = JAF.toarray()
+    K[nf:, :nf] = Jd
+    K[:nf, nf:] = Jd.T
+    return K
+
+
 def kkt_step(H: Hessian, g: np.ndarray, JA: scipy.sparse.csr_array, rA: np.ndarray,
              free: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
     """(dx (N,), λ_A (a,)) of the module docstring's system, dx = 0 off ``free``; None if
@@ -195,12 +207,7 @@ def kkt_step(H: Hessian, g: np.ndarray, JA: scipy.sparse.csr_array, rA: np.ndarr
     JAF = JA[:, idx]
     try:
         if nf + a <= DENSE_SIZE:
-            Hd = H.to_dense() if isinstance(H, BandedHessian) else np.asarray(H)
-            K = np.zeros((nf + a, nf + a))
-            K[:nf, :nf] = Hd[np.ix_(idx, idx)]
-            Jd = JAF.toarray()
-            K[nf:, :nf] = Jd
-            K[:nf, nf:] = Jd.T
+            K = _dense_kkt(H, JAF, idx)
             with warnings.catch_warnings():
                 # an ill-conditioned system is a singular one here: the step fails
                 warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
@@ -322,13 +329,7 @@ def second_order_ok(
     nf, a = idx.size, rows.size
     if nf + a > INERTIA_SIZE:
         return False
-    Hd = H.to_dense() if isinstance(H, BandedHessian) else np.asarray(H)
-    K = np.zeros((nf + a, nf + a))
-    K[:nf, :nf] = Hd[np.ix_(idx, idx)]
-    Jd = Jc[rows][:, idx].toarray()
-    K[nf:, :nf] = Jd
-    K[:nf, nf:] = Jd.T
-    return _inertia(K) == (nf, a, 0)
+    return _inertia(_dense_kkt(H, Jc[rows][:, idx], idx)) == (nf, a, 0)
 
 
 def accelerate(
