@@ -16,6 +16,7 @@ import time
 import tracemalloc
 from pathlib import Path
 
+import numpy as np
 import psutil
 import pytest
 from procs import pool_workers
@@ -116,14 +117,22 @@ def test_soak_200_runs_on_2_workers_no_growth_no_leaks(tmp_path):
     assert sweeps.ERROR_STATUS not in outcome.statuses
     assert sorted(sweeps.read_results(out)["run_id"]) == sorted(s.run_id for s in sweep.runs())
 
-    # Memory: summed worker RSS after the warm-up against the last sample.
-    late = [(r, m) for r, m in sampler.samples if r >= WARM_UP]
-    assert len(late) >= 10, f"too few samples ({len(sampler.samples)}) in {elapsed:.1f} s"
-    (r0, m0), (r1, m1) = late[0], late[-1]
+    # Memory: the summed worker RSS's median over the first and the last quarter of the rows
+    # after the warm-up.  Not two single samples: one may catch a worker mid-run or, once the
+    # last row is written, exiting (rows == RUNS, left out); under load such endpoints gave
+    # -46 to +65 KiB per run for a sweep whose medians grow by 2 KiB per run.
+    late = [(r, m) for r, m in sampler.samples if WARM_UP <= r < RUNS]
+    assert len(late) >= 20, f"too few samples ({len(sampler.samples)}) in {elapsed:.1f} s"
+    quarter = (RUNS - WARM_UP) // 4
+    first = [(r, m) for r, m in late if r < WARM_UP + quarter]
+    last = [(r, m) for r, m in late if r >= RUNS - quarter]
+    assert first and last, (len(first), len(last))
+    (r0, m0), (r1, m1) = (np.median(np.array(w, dtype=float), axis=0) for w in (first, last))
     assert r1 - r0 >= RUNS // 2, (r0, r1)
     growth = (m1 - m0) / (r1 - r0)
     print(f"soak: {RUNS} runs in {elapsed:.1f} s; worker RSS {m0 / 2**20:.1f} -> "
-          f"{m1 / 2**20:.1f} MiB over rows {r0}..{r1}: {growth / 1024:.2f} KiB/run")  # fmt: skip
+          f"{m1 / 2**20:.1f} MiB over rows {r0:.0f}..{r1:.0f}: "
+          f"{growth / 1024:.2f} KiB/run")  # fmt: skip
     assert growth < MAX_GROWTH_PER_RUN
     gc.collect()
     kept, _ = tracemalloc.get_traced_memory()  # what the sweep allocated and still holds
