@@ -139,7 +139,7 @@ def test_bundled_path_on_installed_package():
     assert str(info.value).endswith("available: " + (", ".join(names) or "none"))
 
 
-TEST_COMMAND = ".venv-test/bin/python -m pytest -q --benchmark-disable"
+TEST_COMMAND = ".venv-test/bin/python -m pytest -q --benchmark-disable -n 2 --dist loadfile"
 
 
 def test_ci_runs_the_readme_test_command():
