@@ -1,9 +1,10 @@
 """Cold start: compilation is never charged to a budget, threads default to one, imports stay lazy.
 
 The first test empties numba's cache (a fresh ``NUMBA_CACHE_DIR``) and runs ``lienewton paper
---quick`` twice in subprocesses, cold then warm: every run must reach the same status.  Before
-the warm-up existed, the cold run's modified Newton on the closed chain ended
-``budget_exhausted`` after 0 iterations, its budget spent compiling.
+--quick`` in a subprocess: it must pass the checks tests/test_paper.py makes of the same run
+on a warm cache (tests/paperchecks.py).  Before the warm-up existed, the cold run's modified
+Newton on the closed chain ended ``budget_exhausted`` after 0 iterations, its budget spent
+compiling.
 
 No outcome here depends on a wall-clock budget: the paper runs get a budget none reaches
 (``--budget 1e6``; the iteration caps end them), since at load 5-9 the rower's Newton run
@@ -24,14 +25,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from paperchecks import check_results
 
 from lienewton.dynamics import compiled
 from lienewton.models.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
-# Steepest descent is stopped by its iteration limit or by the budget, whichever comes first on
-# the machine of the day: both mean "stopped by a limit", and neither claims convergence.
-STOPPED = {"max_iter", "budget_exhausted"}
 
 
 def _env(cache: Path, **extra: str) -> dict[str, str]:
@@ -49,42 +48,35 @@ def _paper(out: Path, cache: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def cold_and_warm(tmp_path_factory):
-    """(cold results, warm results, cold stderr, warm stderr, cache folder)."""
+def cold(tmp_path_factory):
+    """(cold report folder, its stderr, cache folder)."""
     tmp = tmp_path_factory.mktemp("cold")
     cache = tmp / "numba-cache"
     cache.mkdir()
-    cold = _paper(tmp / "cold", cache)
-    assert cold.returncode == 0, cold.stdout + cold.stderr
-    warm = _paper(tmp / "warm", cache)
-    assert warm.returncode == 0, warm.stdout + warm.stderr
-    read = lambda d: pd.read_csv(tmp / d / "results.csv").set_index(["problem", "solver"])  # noqa: E731
-    return read("cold"), read("warm"), cold.stderr, warm.stderr, cache
+    run = _paper(tmp / "cold", cache)
+    assert run.returncode == 0, run.stdout + run.stderr
+    return tmp / "cold", run.stderr, cache
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-def test_cold_cache_paper_reaches_the_warm_statuses(cold_and_warm):
-    cold, warm, cold_err, warm_err, _ = cold_and_warm
-    assert compiled.MESSAGE in cold_err  # said once, the first time
-    assert cold_err.count(compiled.MESSAGE) == 1
-    assert compiled.MESSAGE not in warm_err
-    assert list(cold.index) == list(warm.index)
-    for (problem, solver), row in cold.iterrows():
-        w = warm.loc[(problem, solver)]
-        assert row.iterations > 0, (problem, solver)  # no budget spent compiling
-        if solver == "steepest_descent" and {row.status, w.status} <= STOPPED:
-            continue
-        assert row.status == w.status, (problem, solver, row.status, w.status)
-    for problem in ("two_link", "closed_chain", "rower"):
-        assert cold.loc[(problem, "newton"), "status"] == "converged"
+def test_cold_cache_paper_reaches_the_warm_statuses(cold):
+    """The cold run passes the checks tests/test_paper.py makes of the same run on a warm
+    cache (tests/paperchecks.py: statuses, J, Newton's iterations); the next process on this
+    cache says nothing of compiling (test_one_specialisation_per_kernel_and_no_parallel_variant)."""
+    folder, err, _ = cold
+    assert compiled.MESSAGE in err  # said once, the first time
+    assert err.count(compiled.MESSAGE) == 1
+    check_results(folder)
+    runs = pd.read_csv(folder / "results.csv")
+    assert (runs.iterations > 0).all(), runs  # no budget spent compiling
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-def test_one_specialisation_per_kernel_and_no_parallel_variant(cold_and_warm):
+def test_one_specialisation_per_kernel_and_no_parallel_variant(cold):
     """After the warm-up, solving every paper problem compiles nothing more, on one thread."""
-    cache = cold_and_warm[4]
+    cache = cold[2]
     script = """
 import lienewton.dynamics.assembly as a
 import lienewton.dynamics.fast_kernel as f
@@ -124,7 +116,7 @@ for d in (f.tau_serial, f.first_serial, f.second_serial, lk._newton_samples, lk.
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-def test_a_tree_warms_up_without_the_loop_kernels_and_then_compiles_nothing(cold_and_warm):
+def test_a_tree_warms_up_without_the_loop_kernels_and_then_compiles_nothing(cold):
     """``solve``/``validate`` of a tree warm up ``kernels_for(built)``: no loop kernel is
     compiled (or loaded), and the solves, derivatives and validation after it compile
     nothing, as after the full warm-up."""
@@ -149,7 +141,7 @@ print("compiles_after_warm_up", len(compiles.buffer))
 print("loop_signatures", sum(len(d.signatures) for d in (lk._newton_samples, lk._zero_order,
                                                          lk._taylor)))
 """
-    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=_env(cold_and_warm[4]),
+    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=_env(cold[2]),
                          capture_output=True, text=True, timeout=900)  # fmt: skip
     assert run.returncode == 0, run.stderr
     counts = dict(line.split() for line in run.stdout.split("\n") if line.strip())

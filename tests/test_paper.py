@@ -8,14 +8,11 @@ import math
 
 import pandas as pd
 import pytest
-from regression import TWO_LINK_J, TWO_LINK_NEWTON_NIT
+from paperchecks import NEWTON_J, check_results
 
 from lienewton.harness.cli import app as cli
 from lienewton.harness.cli import common
 from lienewton.harness.cli import paper as paper_cmd
-
-NEWTON_J = TWO_LINK_J.value  # the two-link optimum (tests/regression.py)
-
 
 # A budget no run reaches: every outcome below is decided by the runs' iteration caps and
 # tolerances, never by the machine's load (at load 5-9 the rower's Newton run hit the 5 s
@@ -52,42 +49,7 @@ def test_exit_status_and_stdout(paper):
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_results_every_problem_solved_by_newton(paper):
-    out, _, _ = paper
-    df = pd.read_csv(out / "results.csv")
-    assert list(df.problem.unique()) == list(paper_cmd.PAPER_PROBLEMS)
-    tl = df[df.problem == "two_link"].set_index("solver")
-    assert list(tl.index) == list(paper_cmd.QUICK_SOLVERS)
-    assert tl.loc["newton", "status"] == "converged" and tl.loc["newton", "converged"]
-    assert math.isclose(tl.loc["newton", "cost"], NEWTON_J, rel_tol=1e-6)
-    # 10 iterations to ‖g‖ < 1e-2 (9 before the scale-relative Cholesky shift)
-    pin = TWO_LINK_NEWTON_NIT
-    assert tl.loc["newton", "iterations"] == pin.value, pin.explain(tl.loc["newton", "iterations"])
-    assert math.isclose(tl.loc["bfgs", "cost"], NEWTON_J, rel_tol=1e-6)
-    assert tl.loc["newton", "grad_norm"] < 1e-2 and tl.loc["bfgs", "grad_norm"] < 1e-2
-    # steepest descent stops at its iteration limit, never "converged": its 1000 iterations
-    # (MAX_ITER) stay above the optimum with |g| above the test (J = 64.377, 3.0 % above,
-    # measured after the shared Armijo search); a budget stop earlier
-    sd = tl.loc["steepest_descent"]
-    assert sd.status in ("max_iter", "budget_exhausted") and not sd.converged
-    assert sd.cost > NEWTON_J * (1 + 1e-3) and sd.grad_norm >= 1e-2
-    for name in ("closed_chain", "rower"):
-        rows = df[df.problem == name].set_index("solver")
-        assert list(rows.index) == list(paper_cmd.QUICK_SOLVERS)
-        assert rows.loc["newton", "status"] == "converged"
-        assert rows.loc["newton", "grad_norm"] < 1e-2
-        # steepest descent never claims a convergence it did not reach
-        assert rows.loc["steepest_descent", "converged"] == (
-            rows.loc["steepest_descent", "grad_norm"] < 1e-2
-        )
-        if rows.loc["bfgs", "converged"] and name == "rower":
-            assert math.isclose(rows.loc["bfgs", "cost"], rows.loc["newton", "cost"],
-                                rel_tol=1e-5)  # fmt: skip
-        elif rows.loc["bfgs", "converged"]:
-            # closed_chain has two local minima: BFGS reaches the lower one, J = 80.12, and
-            # Newton the other, 92.43 (tests/test_solvers_hygiene.py checks both)
-            assert rows.loc["bfgs", "cost"] <= rows.loc["newton", "cost"] * (1 + 1e-9)
-    it = pd.read_csv(out / "iterations.csv")
-    assert len(it[(it.problem == "two_link") & (it.solver == "newton")]) == 11
+    check_results(paper[0])
 
 
 @pytest.mark.slow
