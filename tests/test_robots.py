@@ -104,7 +104,7 @@ TIMESTEP = {"pr2": 1e-3, "pr2_fast": 1e-3}  # pr2_fast: the same arm in 0.4 s (d
 # MuJoCo's equations (equality Jacobian, tendon moments) is checked, not its rollout.
 NO_ROLLOUT = {"manipulator"}
 # The under-actuated swing-ups (issue 24): their solves, their verdicts (the acrobot's plan
-# needs more than its motor's 2 N·m, the double pendulum is not tracked by joint-space PD)
+# needs more than its motor's 2 N·m, the double pendulum is not resolved at 128 spans)
 # and their figures are tests/test_underactuated_solves.py's.
 UNDERACTUATED = {"acrobot", "cartpole", "double_pendulum"}
 

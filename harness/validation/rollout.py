@@ -119,7 +119,7 @@ class Blowup:
 
 @dataclass(frozen=True)
 class Feedback:
-    """Joint-space PD feedback of the tracking replay (module docstring).
+    """The tracking replay's feedback: joint-space PD (module docstring) or full-state gains.
 
     Attributes:
         kp: (K+1, n) position gains at each step's start, N·m/rad or N/m.
@@ -127,12 +127,15 @@ class Feedback:
         P: (width, n) joint torques -> forces u (pinv(Bᵀ), or the identity without
             actuators).
         feedforward: apply the planned force too (False: feedback alone, for tests).
+        K: (K+1, width, 2n) full-state gains, u_fb = K_k [q_plan − q; q̇_plan − q̇] (the
+            time-varying LQR of an underactuated model), or None for the PD above.
     """
 
     kp: np.ndarray
     kd: np.ndarray
     P: np.ndarray
     feedforward: bool = True
+    K: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -342,7 +345,8 @@ def replay(
             tests.
         integrator: "rk4" (default) or "implicitfast" (MuJoCo calls the control callback
             once per step, at t_k, so "stage" reads u(t_k)).
-        feedback: the tracking replay's PD feedback (module docstring), or None.
+        feedback: the tracking replay's feedback (PD, or an underactuated model's LQR), or
+            None.
     """
     if torque_hold is not None and torque_time is not None and torque_hold != torque_time:
         raise ProblemError(f"torque_hold {torque_hold!r} and torque_time {torque_time!r} differ")
@@ -405,7 +409,10 @@ def replay(
         if feedback is None:
             return
         e, ed = q_ref[k] - d.qpos, qd_ref[k] - d.qvel
-        fb = feedback.P @ (feedback.kp[k] * e + feedback.kd[k] * ed)
+        if feedback.K is not None:
+            fb = feedback.K[k] @ np.concatenate([e, ed])
+        else:
+            fb = feedback.P @ (feedback.kp[k] * e + feedback.kd[k] * ed)
         held_fb[0] = fb
         up = u[2 * k] if offset is None else u[k]
         energy[0] += float(fb @ fb)

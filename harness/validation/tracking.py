@@ -37,12 +37,34 @@ Gains per joint (:func:`tracking_gains`, docs/validation.md):
 Held joints get no feedback (their equality holds them).  The tracking replay runs at the
 consistency replay's step unless its gains need a smaller one
 (:func:`lienewton.harness.validation.validate.validate`).
+
+An underactuated model (passive joints, ``built.actuation.underactuated``) cannot be held by
+joint-space PD: no actuator acts on a passive joint's error, and the double pendulum's two
+poles fell 5.5 rad from its 128-span plan, whose windowed replay stays within 3.8e-3 rad.
+Such models get a finite-horizon, time-varying LQR instead (:func:`lqr_feedback`), the
+standard stabiliser of a swing-up (Tedrake, *Underactuated Robotics*, ch. "Linear Quadratic
+Regulators"):
+
+* the linearisation: (A_k, B_k) of MuJoCo's own step x_{k+1} = f(x_k, u_k) (RK4 at the
+  replay's dt, the force u held over the step as the sampled feedback is), by central
+  differences (:data:`FD_STEP`) on a copy of the replay model whose actuators are pure
+  force sources (gain 1, no bias, no limits: the rollout applies u exactly, whatever the
+  servo's bias), about the planned state and force at each step's start;
+* the weights, by Bryson's rule: Q = diag(1/δq², 1/δq̇²) with δq = :data:`TRACKING_THRESHOLD`
+  (the criterion's tolerance) and δq̇ = δq · :data:`LQR_VELOCITY_SCALE`; R = diag(1/u_max²)
+  with u_max the plan's largest |u| per actuator; P_K = Q;
+* the backward Riccati recursion K_k = (R + B_kᵀ P B_k)⁻¹ B_kᵀ P A_k,
+  P ← Q + A_kᵀ P (A_k − B_k K_k), and u = u_plan + K_k [q_plan − q; q̇_plan − q̇], sampled
+  at each step's start and held, like the PD.  The design is for the discrete step, so the
+  closed loop needs no smaller step than the replay's.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -54,6 +76,8 @@ from lienewton.harness.validation.stiffness import actuator_gains, step_times
 NATURAL_FREQUENCY = 2 * math.pi * 10.0  # rad/s, ω_n of the mass-matrix-scaled gains
 DAMPING_RATIO = 1.0  # ζ, critical damping
 TRACKING_THRESHOLD = 1e-2  # rad or m: the trackability criterion's default
+LQR_VELOCITY_SCALE = math.sqrt(10.0)  # 1/s: Bryson's velocity tolerance δq̇ = δq · this
+FD_STEP = 1e-6  # the linearisation's central-difference step, relative (absolute below 1)
 
 
 @dataclass(frozen=True)
@@ -73,6 +97,7 @@ class Gains:
     kp_source: tuple[str, ...]
     kd_source: tuple[str, ...]
     inertia: np.ndarray
+    law: ClassVar[str] = "joint-space PD feedback"
 
     def text(self) -> str:
         """How the gains were chosen, in one phrase."""
@@ -96,6 +121,7 @@ class Gains:
                     for n, lo, hi in zip(names, a.min(axis=0), a.max(axis=0), strict=True)}
 
         return {
+            "law": "pd",
             "kp": span(self.kp),
             "kd": span(self.kd),
             "kp_source": dict(zip(names, self.kp_source, strict=True)),
@@ -148,10 +174,135 @@ def feedback_map(m: mujoco.MjModel, q0: np.ndarray) -> np.ndarray:
 
 
 def feedback(built, x, m: mujoco.MjModel, timestep: float, *, feedforward: bool = True
-             ) -> tuple[Feedback, Gains]:  # fmt: skip
-    """The tracking replay's :class:`Feedback` and its :class:`Gains` for the plan x at the
-    steps of ``timestep`` (which divides t_f)."""
+             ) -> tuple[Feedback, Gains | LQRGains]:  # fmt: skip
+    """The tracking replay's :class:`Feedback` and its gains for the plan x at the steps of
+    ``timestep`` (which divides t_f): joint-space PD (:class:`Gains`), or for an
+    underactuated model the time-varying LQR of :func:`lqr_feedback`."""
+    if built.underactuated:
+        return lqr_feedback(built, x, m, timestep, feedforward=feedforward)
     obj = built.objective
     q = obj.joint_states(x, step_times(obj.spline.t_f, timestep))[0]  # the replay's steps
     g = tracking_gains(built, m, q)
     return Feedback(g.kp, g.kd, feedback_map(m, q[0]), feedforward), g
+
+
+@dataclass(frozen=True)
+class LQRGains:
+    """The tracking replay's time-varying LQR of an underactuated model (module docstring).
+
+    Attributes:
+        K: (K+1, width, 2n) u_fb = K_k [q_plan − q; q̇_plan − q̇] at step k's start (the
+            last row repeats K_{K−1}: it is never sampled).
+        q_tol, v_tol: Bryson's δq (rad or m) and δq̇ (per s).
+        u_scale: (width,) u_max per actuator, N·m or N.
+        actuators: (width,) their names.
+    """
+
+    K: np.ndarray
+    q_tol: float
+    v_tol: float
+    u_scale: np.ndarray
+    actuators: tuple[str, ...]
+    law: ClassVar[str] = "time-varying LQR feedback"
+
+    def text(self) -> str:
+        norms = np.linalg.norm(self.K[:-1], ord=2, axis=(1, 2))
+        return (f"LQR on MuJoCo's step linearised along the plan, Bryson's weights δq = "
+                f"{self.q_tol:g}, δq̇ = {self.v_tol:.3g} per s, δu = the plan's largest force "
+                f"per actuator; ‖K_k‖₂ from {norms.min():.3g} to {norms.max():.3g}")  # fmt: skip
+
+    def to_json(self, names) -> dict:
+        norms = np.linalg.norm(self.K[:-1], ord=2, axis=(1, 2))
+        return {
+            "law": "lqr",
+            "q_tol": self.q_tol,
+            "v_tol": self.v_tol,
+            "u_scale": dict(zip(self.actuators, map(float, self.u_scale), strict=True)),
+            "gain_norm": [float(norms.min()), float(norms.max())],
+        }
+
+
+def force_source_model(m: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of the replay model whose actuators apply ctrl as their force: gain 1, no
+    bias, no activation, no ctrl or force limits (the linearisation's plant)."""
+    f = copy.copy(m)
+    f.actuator_dyntype[:] = mujoco.mjtDyn.mjDYN_NONE
+    f.actuator_gaintype[:] = mujoco.mjtGain.mjGAIN_FIXED
+    f.actuator_gainprm[:] = 0.0
+    f.actuator_gainprm[:, 0] = 1.0
+    f.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_NONE
+    f.actuator_biasprm[:] = 0.0
+    f.actuator_ctrllimited[:] = 0
+    f.actuator_forcelimited[:] = 0
+    return f
+
+
+def linearise(m: mujoco.MjModel, q: np.ndarray, qd: np.ndarray, u: np.ndarray, t: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(A, B): (K, 2n, 2n) and (K, 2n, width), the derivatives of one ``mj_step`` of m
+    (its integrator and timestep) from (q_k, q̇_k) with ctrl u_k held, by central
+    differences (:data:`FD_STEP`); q, qd: (K+1, n), u: (K+1, width), t: (K+1,) s.
+    m: a model whose ctrl is the force (:func:`force_source_model`), hinge and slide joints
+    only (nq = nv)."""
+    n, w = m.nv, m.nu
+    d = mujoco.MjData(m)
+    K = len(t) - 1
+    A, B = np.empty((K, 2 * n, 2 * n)), np.empty((K, 2 * n, w))
+
+    def step(k, z, v):
+        d.qpos[:], d.qvel[:], d.ctrl[:], d.time = z[:n], z[n:], v, t[k]
+        d.qacc_warmstart[:] = 0.0
+        mujoco.mj_step(m, d)
+        return np.concatenate([d.qpos, d.qvel])
+
+    for k in range(K):
+        z0, v0 = np.concatenate([q[k], qd[k]]), u[k]
+        for i in range(2 * n):
+            e = np.zeros(2 * n)
+            e[i] = FD_STEP * max(1.0, abs(z0[i]))
+            A[k, :, i] = (step(k, z0 + e, v0) - step(k, z0 - e, v0)) / (2 * e[i])
+        for j in range(w):
+            e = np.zeros(w)
+            e[j] = FD_STEP * max(1.0, abs(v0[j]))
+            B[k, :, j] = (step(k, z0, v0 + e) - step(k, z0, v0 - e)) / (2 * e[j])
+    return A, B
+
+
+def riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """K: (K+1, width, 2n), the finite-horizon discrete LQR gains of x_{k+1} = A_k x_k +
+    B_k u_k with stage cost xᵀQx + uᵀRu and terminal cost x_Kᵀ Q x_K (module docstring);
+    A: (K, 2n, 2n), B: (K, 2n, width).  Row K repeats row K−1."""
+    steps, w = len(A), B.shape[2]
+    gains = np.empty((steps + 1, w, A.shape[1]))
+    P = Q.copy()
+    for k in range(steps - 1, -1, -1):
+        Ak, Bk = A[k], B[k]
+        BtP = Bk.T @ P
+        gains[k] = np.linalg.solve(R + BtP @ Bk, BtP @ Ak)
+        P = Q + Ak.T @ P @ (Ak - Bk @ gains[k])
+        P = 0.5 * (P + P.T)  # symmetric against rounding
+    gains[steps] = gains[steps - 1]
+    return gains
+
+
+def lqr_feedback(built, x, m: mujoco.MjModel, timestep: float, *, feedforward: bool = True
+                 ) -> tuple[Feedback, LQRGains]:  # fmt: skip
+    """The tracking replay's LQR :class:`Feedback` and its :class:`LQRGains` for the plan x
+    at the steps of ``timestep`` (module docstring); m: the replay model."""
+    obj = built.objective
+    t = step_times(obj.spline.t_f, timestep)
+    q, qd, _ = obj.joint_states(x, t)
+    u = np.asarray(obj.torques(x, t))
+    A, B = linearise(force_source_model(m), q, qd, u, t)
+    n = m.nv
+    q_tol, v_tol = TRACKING_THRESHOLD, TRACKING_THRESHOLD * LQR_VELOCITY_SCALE
+    Q = np.diag(np.r_[np.full(n, q_tol**-2), np.full(n, v_tol**-2)])
+    u_scale = np.abs(u).max(axis=0)
+    u_scale = np.where(u_scale > 0, u_scale, 1.0)  # an idle actuator: unit scale
+    gains = riccati(A, B, Q, np.diag(u_scale**-2))
+    names = tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"actuator {i}"
+                  for i in range(m.nu))  # fmt: skip
+    g = LQRGains(gains, q_tol, v_tol, u_scale, names)
+    zeros = np.zeros((len(t), n))
+    return Feedback(zeros, zeros, np.zeros((m.nu, n)), feedforward, gains), g
+

@@ -26,7 +26,8 @@ included); a model without actuators takes u as joint torques through ``qfrc_app
    Nᵀ Bᵀ u = Nᵀ (M q̈ + bias + armature·q̈ − passive − τ_ext), N = null(J) (N = I for a
    tree, where this is B⁻ᵀ(…) for square B), against the optimiser's J.
 4. **Tracking replay** (:mod:`lienewton.harness.validation.tracking`): the planned force as
-   feedforward plus joint-space PD feedback, its error and the feedback's share of the force.
+   feedforward plus joint-space PD feedback (a time-varying LQR for an underactuated model),
+   its error and the feedback's share of the force.
 5. **Verdict**, in two named parts (docs/validation.md).  *Consistency*, "is the plan
    physically right?": the inverse-dynamics residual, the cost difference, the replay error
    at dt — or, when the full replay drifts beyond its threshold (a finite error), the
@@ -229,7 +230,7 @@ class Validation:
         notes: what the replay model changes on purpose (frictionloss disabled, holds).
         problem: the problem's name.
         replay_threshold: the replay_error threshold the verdict used.
-        tracking: the tracking replay at dt (planned force plus PD feedback), or None.
+        tracking: the tracking replay at dt (planned force plus PD or LQR feedback), or None.
         gains: its gains, or None.
         stiffness: the model's joint time constants along the plan (with the tracking
             gains), or None.
@@ -262,7 +263,7 @@ class Validation:
     problem: str = ""
     replay_threshold: float = REPLAY_THRESHOLD
     tracking: Replay | None = None
-    gains: track.Gains | None = None
+    gains: track.Gains | track.LQRGains | None = None
     stiffness: stiff.Stiffness | None = None
     timestep_source: str = "given"
     integrator: str = "rk4"
@@ -331,8 +332,9 @@ class Validation:
         if self.tracking is not None:
             t = self.tracking
             out.append(
-                f"tracking replay dt = {t.timestep * 1e3:.4g} ms (planned force plus joint-space "
-                f"PD feedback; gains: {self.gains.text() if self.gains else '-'}): max "
+                f"tracking replay dt = {t.timestep * 1e3:.4g} ms (planned force plus "
+                f"{self.gains.law if self.gains else 'feedback'}; gains: "
+                f"{self.gains.text() if self.gains else '-'}): max "
                 f"|q_sim − q_plan| {t.error:.3g} ({self._worst_joint(t) or '-'}), feedback "
                 f"{_percent(t.feedback_share)} of the planned force (RMS)"
             )
@@ -768,7 +770,8 @@ def validate(
     track_step, fb, gains = timestep, None, None
     if tracking:
         fb, gains = track.feedback(built, x, m0, timestep)
-        if integrator == "rk4":  # the feedback adds stiffness and damping
+        if integrator == "rk4" and isinstance(gains, track.Gains):  # PD adds stiffness
+            # and damping (an LQR is designed for the discrete step: no smaller one needed)
             steps = stiff.step_times(t_f, timestep)  # the gains' poses (track.feedback)
             with_gains = stiff.time_constants(m0, obj.joint_states(x, steps)[0], kp=gains.kp,
                                               kd=gains.kd).rk4_step  # fmt: skip
