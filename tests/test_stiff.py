@@ -83,6 +83,20 @@ def test_time_constant_formulas_on_one_joint():
     assert abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24) == pytest.approx(1.0, abs=1e-12)
 
 
+def test_the_fast_rk4_limit_is_the_reference_one():
+    """rk4_limit's coarse grid and chunks give the fine-grid reference's limit, to rounding,
+    on 20 001 directions of the closed left half-plane (the imaginary axis included) and
+    random magnitudes, and keep inf where Re λ > 0."""
+    angles = np.linspace(np.pi / 2, 3 * np.pi / 2, 20001)
+    size = np.random.default_rng(7).uniform(1e-3, 1e4, angles.size)
+    lam = size * np.exp(1j * angles)
+    fast, ref = S.rk4_limit(lam), S.rk4_limit(lam, reference=True)
+    assert np.all(np.isfinite(ref))
+    assert np.abs(fast - ref).max() <= 1e-12 * ref.max()
+    assert np.allclose(fast * size, ref * size, rtol=1e-12, atol=0)
+    assert np.all(np.isinf(S.rk4_limit(np.array([1.0, 0.1 + 1j, 0.0]))))
+
+
 @pytest.mark.parametrize(
     "t_f, bound, expected",
     [(2.0, 1.0, 2e-3), (2.0, 9.49e-4, 2.0 / 2108), (1.0, 3e-3, 2e-3), (0.7, 1.9e-3, 0.7 / 369)],

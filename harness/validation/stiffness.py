@@ -177,14 +177,34 @@ def _R(z):
     return 1 + z + z * z / 2 + z**3 / 6 + z**4 / 24
 
 
-_RADII = np.linspace(1e-3, 3.5, 3500)  # |z| grid for the first exit from |R| ≤ 1
+_RADII = np.linspace(1e-3, 3.5, 3500)  # |z| grid of the reference's first exit
+# the fast path's coarser grid: the first exit from |R| ≤ 1 along every ray is the same as on
+# the reference's (tests/test_stiff.py checks 20 001 directions); bisection does the rest
+_COARSE_RADII = np.linspace(1e-3, 3.5, 351)
+_CHUNK = 4096  # eigenvalues per grid evaluation (351 × 4096 complex: 23 MB)
 
 
-def rk4_limit(lam: np.ndarray) -> np.ndarray:
+def _first_exit(unit: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """|z| at which |R(s z)| first exceeds 1 along each unit direction (m,), found on the
+    grid ``radii`` and refined by 50 bisections."""
+    z = radii[:, None] * unit[None, :]
+    outside = np.abs(_R(z)) > 1 + 1e-12
+    first = np.where(outside.any(axis=0), outside.argmax(axis=0), len(radii) - 1)
+    lo, hi = radii[np.maximum(first - 1, 0)], radii[first]
+    for _ in range(50):  # bisection to the boundary between the grid points
+        mid = (lo + hi) / 2
+        out_mid = np.abs(_R(mid * unit)) > 1 + 1e-12
+        hi, lo = np.where(out_mid, mid, hi), np.where(out_mid, lo, mid)
+    return lo
+
+
+def rk4_limit(lam: np.ndarray, *, reference: bool = False) -> np.ndarray:
     """The largest h ≥ 0 with |R(s·hλ)| ≤ 1 for all s in (0, 1], per eigenvalue, s.
 
     inf for λ = 0 or a mode growing on its own (Re λ > 0: a physical instability, not
-    RK4's); 2.785/|λ| for real negative λ, 2.828/|λ| on the imaginary axis.
+    RK4's); 2.785/|λ| for real negative λ, 2.828/|λ| on the imaginary axis.  Any shape of
+    λ, evaluated in chunks; ``reference``: on a 10 times finer grid (the path the fast one is
+    tested against).
     """
     lam = np.asarray(lam, dtype=complex)
     out = np.full(lam.shape, np.inf)
@@ -193,15 +213,11 @@ def rk4_limit(lam: np.ndarray) -> np.ndarray:
     if not ok.any():
         return out
     unit = lam[ok] / size[ok]
-    z = _RADII[:, None] * unit[None, :]
-    outside = np.abs(_R(z)) > 1 + 1e-12
-    first = np.where(outside.any(axis=0), outside.argmax(axis=0), len(_RADII) - 1)
-    lo, hi = _RADII[np.maximum(first - 1, 0)], _RADII[first]
-    for _ in range(50):  # bisection to the boundary between the grid points
-        mid = (lo + hi) / 2
-        out_mid = np.abs(_R(mid * unit)) > 1 + 1e-12
-        hi, lo = np.where(out_mid, mid, hi), np.where(out_mid, lo, mid)
-    out[ok] = lo / size[ok]
+    radii = _RADII if reference else _COARSE_RADII
+    chunk = _CHUNK * len(_COARSE_RADII) // len(radii)  # the same memory per evaluation
+    radius = np.concatenate([_first_exit(unit[i : i + chunk], radii)
+                             for i in range(0, len(unit), chunk)])  # fmt: skip
+    out[ok] = radius / size[ok]
     return out
 
 
@@ -234,8 +250,8 @@ def time_constants(
     best_b, best_k = damping[0].copy(), stiffness[0].copy()
     best_tau = np.full(m.nv, np.inf)
     M = np.zeros((m.nv, m.nv))
-    limit, fastest = math.inf, math.inf
     n = m.nv
+    modes = []  # the passive modes' eigenvalues of every pose: one rk4_limit call for all
     for s, q in enumerate(poses):
         if not np.all(np.isfinite(q)):  # a plan that is not finite has no time constants
             continue
@@ -255,11 +271,7 @@ def time_constants(
         if np.any(Kf) or np.any(Df):  # the passive modes: eigenvalues of the first-order map
             Minv = np.linalg.pinv(M)
             A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ Kf, -Minv @ Df]])
-            lam = np.linalg.eigvals(A)
-            h = rk4_limit(lam)
-            i = int(np.argmin(h))
-            if h[i] < limit:
-                limit, fastest = float(h[i]), float(1 / abs(lam[i]))
+            modes.append(np.linalg.eigvals(A))
         with np.errstate(divide="ignore", invalid="ignore"):
             tau = np.minimum(np.where(b > 0, inertia / b, np.inf),
                              np.where(k > 0, np.sqrt(inertia / np.where(k > 0, k, 1)), np.inf))
@@ -268,6 +280,13 @@ def time_constants(
         best_b[better], best_k[better] = b[better], k[better]
         unset = ~np.isfinite(best_inertia)
         best_inertia[unset] = inertia[unset]
+    limit, fastest = math.inf, math.inf
+    if modes:  # the first pose's smallest limit wins a tie, as pose by pose
+        lam = np.concatenate(modes)
+        h = rk4_limit(lam)
+        i = int(np.argmin(h))
+        if h[i] < limit:
+            limit, fastest = float(h[i]), float(1 / abs(lam[i]))
     joints = []
     for i in range(m.nv):
         j = int(m.dof_jntid[i])
