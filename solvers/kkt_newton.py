@@ -447,7 +447,11 @@ def accelerate(
         x = x_new
         lam = np.zeros(sides.m)
         lam[rows] = lam_A
-    assert ev is not None
+    if ev is None:  # the budget was spent before the first evaluation: nothing changes
+        nan = np.full(x.shape, math.nan)
+        return Accelerated(False, x, math.nan, nan, np.full(sides.m, math.nan),
+                           scipy.sparse.csr_array((sides.m, x.size)), lam, math.inf, math.inf,
+                           math.inf, None, (), 0, 0, note)  # fmt: skip
     f, g, c, Jc, _ = ev
     stat, viol, comp, _ = measures
     return Accelerated(False, x, f, g, c, Jc, lam, stat, viol, comp, start, tuple(steps),

@@ -711,3 +711,50 @@ def test_refine_passes_warm_start_to_newton_on_its_inserted_levels(monkeypatch):
         calls.clear()
         ref_b = refine(built, rtol=1e-3, method=method, tol=tol, max_levels=2)
         assert len(ref_b.levels) == 2 and calls == [None, None], method
+
+
+def test_an_acceleration_whose_budget_is_spent_before_it_starts_changes_nothing():
+    """check_time true before the first evaluation: a failed attempt with no start and no
+    evaluation, at the given point (it raised an AssertionError: the README acrobot's
+    `report` exited 1 in CI when a start's budget ran out just before an acceleration)."""
+    problem = HS71()
+    cons = problem.constraints
+    sides = RowSides.of(cons)
+    box = Box.from_bounds(problem.n, None, None)
+    none = np.zeros(cons.m, dtype=bool)
+    x = np.array([1.0, 5.0, 5.0, 1.0])
+    acc = kkt_newton.accelerate(problem, cons, sides, box, x, np.zeros(cons.m), none, none,
+                                np.full(cons.m, 10.0), tol=1e-8, ctol=1e-6,
+                                check_time=lambda: True)  # fmt: skip
+    assert not acc.success and acc.start is None and acc.steps == ()
+    assert (acc.evaluations, acc.factorizations) == (0, 0)
+    assert np.array_equal(acc.x, x) and acc.note == "time budget spent"
+
+
+def test_the_budget_running_out_as_an_acceleration_begins_ends_the_run_budget_exhausted(
+    two_link, monkeypatch
+):
+    """The AL run whose clock passes its budget at the moment an acceleration is called ends
+    BUDGET_EXHAUSTED, without an exception, at a point of its own history."""
+    from lienewton.solvers import augmented_lagrangian as al
+
+    built, _, _ = two_link
+    real_accelerate, real_clock = al.kkt_newton, al.time.perf_counter
+    late = [0.0]
+
+    def clock():
+        return real_clock() + late[0]
+
+    def accelerate(*args, **kwargs):
+        late[0] = 1e9  # the budget is spent from here on
+        return real_accelerate(*args, **kwargs)
+
+    monkeypatch.setattr(al, "kkt_newton", accelerate)
+    monkeypatch.setattr(al.time, "perf_counter", clock)
+    from lienewton.harness.bench.limits_rows import OURS_CTOL, OURS_TOL
+
+    r = solvers.minimize(built.objective, "newton", tol=OURS_TOL, criterion="relative",
+                         ctol=OURS_CTOL, max_time=1e6)  # fmt: skip
+    assert late[0] == 1e9, "no acceleration was tried"
+    assert r.status == Status.BUDGET_EXHAUSTED, r.message
+    assert np.all(np.isfinite(r.x)) and np.isfinite(r.fun)

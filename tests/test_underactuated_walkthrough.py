@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib.metadata
 import re
 import shlex
+import sys
 from pathlib import Path
 
 import pytest
@@ -64,7 +65,10 @@ def _run(commands, tmp_path: Path, capsys) -> dict[str, tuple[int, str, str, Pat
             folder = tmp_path / Path(args[i]).name
             args[i] = str(folder)
         code = main(args)
-        outs[args[0]] = code, capsys.readouterr().out, comment, folder
+        captured = capsys.readouterr()
+        if code != 0:  # validate's FAIL, or an error: what it said, for a failure's report
+            print(f"lienewton {' '.join(args)} exited {code}:\n{captured.err}", file=sys.stderr)
+        outs[args[0]] = code, captured.out, comment, folder
     return outs
 
 
@@ -137,7 +141,7 @@ def test_readme_acrobot_runs_as_written(tmp_path, capsys, monkeypatch):
     assert float(between.group(1)) == pytest.approx(float(text.group(3)), rel=1e-2)
 
     code, out, _, folder = outs["report"]
-    assert code == 0 and folder is not None
+    assert code == 0 and folder is not None, out
     _check_report(folder, "acrobot", "FAIL")
     assert "figures/snapshots_acrobot.png" in section
     assert (ROOT / "docs" / "figures" / "snapshots_acrobot.png").is_file()
