@@ -333,13 +333,14 @@ def test_second_order_ok_is_the_reduced_hessians_test(n, b, seed):
     assert ok is bool(lam_min > 0)
 
 
-def _accelerate_from(problem, x, lam, rho=10.0):
+def _accelerate_from(problem, x, lam, rho=10.0, **options):
     cons = problem.constraints
     sides = RowSides.of(cons)
     box = Box.from_bounds(problem.n, None, None)
     none = np.zeros(cons.m, dtype=bool)
     return kkt_newton.accelerate(problem, cons, sides, box, x, lam, none, none,
-                                 np.full(cons.m, rho), tol=1e-8, ctol=1e-6)  # fmt: skip
+                                 np.full(cons.m, rho), tol=1e-8, ctol=1e-6,
+                                 **options)  # fmt: skip
 
 
 @settings(max_examples=25, deadline=None)
@@ -718,14 +719,8 @@ def test_an_acceleration_whose_budget_is_spent_before_it_starts_changes_nothing(
     evaluation, at the given point (it raised an AssertionError: the README acrobot's
     `report` exited 1 in CI when a start's budget ran out just before an acceleration)."""
     problem = HS71()
-    cons = problem.constraints
-    sides = RowSides.of(cons)
-    box = Box.from_bounds(problem.n, None, None)
-    none = np.zeros(cons.m, dtype=bool)
     x = np.array([1.0, 5.0, 5.0, 1.0])
-    acc = kkt_newton.accelerate(problem, cons, sides, box, x, np.zeros(cons.m), none, none,
-                                np.full(cons.m, 10.0), tol=1e-8, ctol=1e-6,
-                                check_time=lambda: True)  # fmt: skip
+    acc = _accelerate_from(problem, x, np.zeros(problem.constraints.m), check_time=lambda: True)
     assert not acc.success and acc.start is None and acc.steps == ()
     assert (acc.evaluations, acc.factorizations) == (0, 0)
     assert np.array_equal(acc.x, x) and acc.note == "time budget spent"
