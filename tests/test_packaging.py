@@ -140,6 +140,9 @@ def test_bundled_path_on_installed_package():
 
 
 TEST_COMMAND = ".venv-test/bin/python -m pytest -q --benchmark-disable -n 2 --dist loadfile"
+# robosuite's arm models for tests/test_tracking.py and tests/test_stiff.py, without the
+# dependencies of its simulator (the tests read its MJCFs only)
+ROBOSUITE = ".venv-test/bin/pip install --no-deps robosuite==1.5.2"
 
 
 def test_ci_runs_the_readme_test_command():
@@ -154,7 +157,7 @@ def test_ci_runs_the_readme_test_command():
     assert commands == [
         "python3 -m venv .venv && .venv/bin/pip install -e . && .venv/bin/lienewton paper",
         "python3 -m venv .venv-test && .venv-test/bin/pip install -e '.[test]' "
-        "./tests/plugin_pkg && " + TEST_COMMAND,
+        "./tests/plugin_pkg && " + ROBOSUITE + " && " + TEST_COMMAND,
     ]
     fast = f'{TEST_COMMAND} -m "not slow"'
     assert re.search(rf"^{re.escape(fast)}$", readme, flags=re.MULTILINE)
@@ -162,6 +165,7 @@ def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     assert "set -euo pipefail" in ci
     assert "-e '.[test]' ./tests/plugin_pkg" in ci  # the example solver plugin, installed
+    assert "--no-deps robosuite==1.5.2\n" in ci
     assert 'ruff" check .' in ci
     assert "\nexport CI=1\n" in ci
     run = TEST_COMMAND.replace(".venv-test/bin/python", '"$venv/bin/python"')

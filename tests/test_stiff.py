@@ -250,7 +250,7 @@ control_points = 9
 
 
 def test_robosuite_jaco_passes_with_the_chosen_step(tmp_path):
-    """robosuite's Jaco (where robosuite is installed; it is not in the test extra): link 7's
+    """robosuite's Jaco (installed by the README's test command, --no-deps): link 7's
     1e-6 kg·m² behind damping 0.01 (τ 9.9e-5 s) blows up at 2 ms; the chosen step passes."""
     _require("robosuite")
     path = tmp_path / "rs_jaco.toml"

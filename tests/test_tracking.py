@@ -82,8 +82,8 @@ def test_drifting_arm_plans_are_consistent_and_tracked(name):
     assert v.tracking.feedback_share <= 1e-4
 
 
-# robosuite's own arms (robosuite is not in the test extra: it is a 157 MB wheel; these run
-# where it is installed, e.g. `pip install --no-deps robosuite`).  Motions of this file.
+# robosuite's own arms (the README's test command installs robosuite 1.5.2 with --no-deps:
+# its MJCFs only, not its simulator's dependencies).  Motions of this file.
 ROBOSUITE = {
     "ur5e": (  # drift measured with robosuite 1.5.2 (issue 21 quoted 5.76: 4 starts find
         3.0, 4.65,  # a minimum drifting 5.66, so another minimum or another robosuite)
