@@ -44,7 +44,7 @@ def test_tracking_gains_at_the_last_step_are_those_of_the_end_pose(fast_two_link
     built, x = fast_two_link
     m, _ = RM.replay_model(built, DT)
     fb, gains = tracking.feedback(built, x, m, DT)
-    assert gains.inertia.shape == (176, 2) and fb.kp.shape == (176, 2)
+    assert gains.inertia.shape == (176, 2) and fb.K.shape == (176, 2, 4)
     end = np.radians([built.problem.end[j] for j in built.model.joint_names])
     d = mujoco.MjData(m)
     d.qpos[:] = end
@@ -53,7 +53,10 @@ def test_tracking_gains_at_the_last_step_are_those_of_the_end_pose(fast_two_link
     mujoco.mj_fullM(m, d, M)
     np.testing.assert_allclose(gains.inertia[-1], 1 / np.diag(np.linalg.inv(M)), rtol=1e-12)
     w = tracking.NATURAL_FREQUENCY
-    np.testing.assert_allclose(fb.kp[-1], gains.inertia[-1] * w * w, rtol=1e-12)
+    np.testing.assert_allclose(gains.kp[-1], gains.inertia[-1] * w * w, rtol=1e-12)
+    # two_link's motors have gear 1: P is the identity, and the gain's blocks are the PD's
+    np.testing.assert_allclose(fb.K[-1], np.hstack([np.diag(gains.kp[-1]), np.diag(gains.kd[-1])]),
+                               rtol=1e-12)  # fmt: skip
 
 
 def test_the_gains_grid_is_the_replays(fast_two_link):

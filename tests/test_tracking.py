@@ -160,7 +160,8 @@ def test_the_applied_force_is_the_plan_plus_the_sampled_feedback(two_link):
     built, x = two_link
     obj = built.objective
     m, _ = RM.replay_model(built, 2e-3)
-    fb, _ = tracking.feedback(built, x, m, 2e-3)
+    fb, gains = tracking.feedback(built, x, m, 2e-3)
+    P = tracking.feedback_map(m, obj.joint_states(x, np.zeros(1))[0][0])
     trace = []
     rollout.replay(built, x, 2e-3, feedback=fb, trace=trace)
     t = np.array([row[0] for row in trace])
@@ -171,7 +172,7 @@ def test_the_applied_force_is_the_plan_plus_the_sampled_feedback(two_link):
     starts = trace[::4]  # the first stage of every step is the step's true state
     q_ref, qd_ref, _ = obj.joint_states(x, np.array([row[0] for row in starts]))
     for k, (_, q, qd, _, _) in enumerate(starts):
-        expect = fb.P @ (fb.kp[k] * (q_ref[k] - q) + fb.kd[k] * (qd_ref[k] - qd))
+        expect = P @ (gains.kp[k] * (q_ref[k] - q) + gains.kd[k] * (qd_ref[k] - qd))
         np.testing.assert_allclose(applied[4 * k : 4 * k + 4], u[4 * k : 4 * k + 4] + expect,
                                    rtol=0, atol=1e-12 * scale)  # fmt: skip
 
@@ -199,7 +200,24 @@ def test_the_models_own_servo_gains_are_used_where_it_has_them(tmp_path):
     assert gains.kp_source == ("servo", "mass matrix") and gains.kd_source == gains.kp_source
     np.testing.assert_array_equal(gains.kp[:, 0], 200.0)
     np.testing.assert_array_equal(gains.kd[:, 0], 5.0)
-    np.testing.assert_allclose(fb.P, np.diag([1.0, 0.5]), atol=1e-12)
+    # the feedback's gain is P [diag k_p, diag k_d]: its position block over k_p is P
+    np.testing.assert_allclose(fb.K[:, :, :2] / gains.kp[:, None, :],
+                               np.broadcast_to(np.diag([1.0, 0.5]), (len(gains.kp), 2, 2)),
+                               atol=1e-12)  # fmt: skip
     v = V.validate(built, x)
     assert v.verdict == "pass" and v.tracking.error <= 1e-5, v.verdict_line()
     assert "the model's servo gains for 2 of 4" in "\n".join(v.lines())
+
+
+def test_pd_gains_apply_the_pd_law_through_the_full_state_gain():
+    """rollout's one feedback law K_k [e; ė] with pd_gains' K equals P (k_p ∘ e + k_d ∘ ė)
+    at every step, for random gains, maps and errors (3 actuators on 4 joints)."""
+    rng = np.random.default_rng(7)
+    kp, kd = rng.uniform(1, 100, (5, 4)), rng.uniform(0.1, 10, (5, 4))
+    P = rng.normal(size=(3, 4))
+    K = rollout.pd_gains(kp, kd, P)
+    assert K.shape == (5, 3, 8)
+    for k in range(5):
+        e, ed = rng.normal(size=4), rng.normal(size=4)
+        np.testing.assert_allclose(K[k] @ np.r_[e, ed], P @ (kp[k] * e + kd[k] * ed),
+                                   rtol=1e-13, atol=1e-13)  # fmt: skip

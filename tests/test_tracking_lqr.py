@@ -136,7 +136,7 @@ def _pd_replay(built, x, m) -> rollout.Replay:
     """The joint-space PD of fully actuated models, applied to this one (for comparison)."""
     q = built.objective.joint_states(x, step_times(built.objective.spline.t_f, DT))[0]
     g = tracking.tracking_gains(built, m, q)
-    fb = rollout.Feedback(g.kp, g.kd, tracking.feedback_map(m, q[0]))
+    fb = rollout.Feedback(rollout.pd_gains(g.kp, g.kd, tracking.feedback_map(m, q[0])))
     return rollout.replay(built, x, DT, feedback=fb)
 
 

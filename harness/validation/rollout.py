@@ -37,7 +37,8 @@ that drifts open loop.  The feedforward is set at every RK4 stage's time as in t
 replay; the feedback is sampled from the true state at each step's start and held over the
 step, as a digital controller at 1/dt would (fed the RK4 stages' intermediate states it
 would react to the integrator's own stage errors: two_link's feedback share was 1.7e-2
-instead of 9.2e-7, its tracking error 1.7e-6 instead of 5.0e-8 rad, measured at 2 ms).
+instead of 9.2e-7, its tracking error 1.7e-6 instead of 5.0e-8 rad, measured at 2 ms at
+b546aeb; today's held feedback: share 5.2e-7, error 5.0e-8).
 
 A rollout that blows up (MuJoCo's QACC warning, after which MuJoCo resets the state, or a
 non-finite state) stops there: the rest of ``q_sim`` is NaN, so its error is NaN, and
@@ -119,23 +120,34 @@ class Blowup:
 
 @dataclass(frozen=True)
 class Feedback:
-    """The tracking replay's feedback: joint-space PD (module docstring) or full-state gains.
+    """The tracking replay's feedback, one law for every tracker: the force
+
+        u_fb = K_k [q_plan − q; q̇_plan − q̇]
+
+    sampled at step k's start and held over the step.  The joint-space PD is the gain
+    P [diag k_p, diag k_d] (:func:`pd_gains`), the time-varying LQR of an underactuated
+    model its Riccati gains (:mod:`lienewton.harness.validation.tracking`).
 
     Attributes:
-        kp: (K+1, n) position gains at each step's start, N·m/rad or N/m.
-        kd: (K+1, n) velocity gains, N·m·s/rad or N·s/m.
-        P: (width, n) joint torques -> forces u (pinv(Bᵀ), or the identity without
-            actuators).
+        K: (K+1, width, 2n) gains at each step's start: forces u (N·m or N; width the
+            actuators, or n joint torques without actuators) per position error (rad or
+            m) in its first n columns and per velocity error in its last n.
         feedforward: apply the planned force too (False: feedback alone, for tests).
-        K: (K+1, width, 2n) full-state gains, u_fb = K_k [q_plan − q; q̇_plan − q̇] (the
-            time-varying LQR of an underactuated model), or None for the PD above.
     """
 
-    kp: np.ndarray
-    kd: np.ndarray
-    P: np.ndarray
+    K: np.ndarray
     feedforward: bool = True
-    K: np.ndarray | None = None
+
+
+def pd_gains(kp: np.ndarray, kd: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """K (K+1, width, 2n) of joint-space PD, u_fb = P (k_p ∘ e + k_d ∘ ė).
+
+    Args:
+        kp: (K+1, n) position gains, N·m/rad or N/m.
+        kd: (K+1, n) velocity gains, N·m·s/rad or N·s/m.
+        P: (width, n) joint torques -> forces u.
+    """
+    return np.concatenate([P[None] * kp[:, None, :], P[None] * kd[:, None, :]], axis=2)
 
 
 @dataclass(frozen=True)
@@ -390,9 +402,10 @@ def replay(
         ctrl_plan = law.ctrl(u, L, Ld)
     if feedback is not None:  # the planned state at the step starts
         q_ref, qd_ref = q_plan, qd_plan
-        if len(feedback.kp) != steps + 1:
-            raise ProblemError(f"feedback gains for {len(feedback.kp)} steps, expected "
-                               f"{steps + 1} (one per step of dt = {timestep} s)")  # fmt: skip
+        if feedback.K.shape != (steps + 1, width, 2 * m.nv):
+            raise ProblemError(f"feedback gains of shape {feedback.K.shape}, expected "
+                               f"{(steps + 1, width, 2 * m.nv)} (one per step of "
+                               f"dt = {timestep} s)")  # fmt: skip
     held_fb = [None]  # the feedback of the current step, set at its start
     energy = [0.0, 0.0]  # Σ‖u_fb‖², Σ‖u_plan(t_k)‖² over the steps
     ext = external_torques(built)
@@ -409,10 +422,7 @@ def replay(
         if feedback is None:
             return
         e, ed = q_ref[k] - d.qpos, qd_ref[k] - d.qvel
-        if feedback.K is not None:
-            fb = feedback.K[k] @ np.concatenate([e, ed])
-        else:
-            fb = feedback.P @ (feedback.kp[k] * e + feedback.kd[k] * ed)
+        fb = feedback.K[k] @ np.concatenate([e, ed])
         held_fb[0] = fb
         up = u[2 * k] if offset is None else u[k]
         energy[0] += float(fb @ fb)

@@ -8,6 +8,9 @@ passing upright).  A robot follows such a plan with feedback.  The *tracking rep
 
     u = u_plan + P (K_p (q_plan − q) + K_d (q̇_plan − q̇))
 
+(the feedback's one law u_fb = K_k [q_plan − q; q̇_plan − q̇] with K_k = P [K_p, K_d],
+:func:`~lienewton.harness.validation.rollout.pd_gains`)
+
 at every RK4 stage, from the plan's start at rest: the planned force as feedforward plus
 joint-space PD feedback on the error, mapped to the forces u by P = pinv(Bᵀ) (B the
 actuator moment matrix; the identity for a model without actuators).  Its figures:
@@ -70,7 +73,7 @@ import mujoco
 import numpy as np
 
 from lienewton.harness.validation.replay_model import held_joints
-from lienewton.harness.validation.rollout import Feedback
+from lienewton.harness.validation.rollout import Feedback, pd_gains
 from lienewton.harness.validation.stiffness import actuator_gains, step_times
 
 NATURAL_FREQUENCY = 2 * math.pi * 10.0  # rad/s, ω_n of the mass-matrix-scaled gains
@@ -183,7 +186,7 @@ def feedback(built, x, m: mujoco.MjModel, timestep: float, *, feedforward: bool 
     obj = built.objective
     q = obj.joint_states(x, step_times(obj.spline.t_f, timestep))[0]  # the replay's steps
     g = tracking_gains(built, m, q)
-    return Feedback(g.kp, g.kd, feedback_map(m, q[0]), feedforward), g
+    return Feedback(pd_gains(g.kp, g.kd, feedback_map(m, q[0])), feedforward), g
 
 
 @dataclass(frozen=True)
@@ -303,6 +306,5 @@ def lqr_feedback(built, x, m: mujoco.MjModel, timestep: float, *, feedforward: b
     names = tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or f"actuator {i}"
                   for i in range(m.nu))  # fmt: skip
     g = LQRGains(gains, q_tol, v_tol, u_scale, names)
-    zeros = np.zeros((len(t), n))
-    return Feedback(zeros, zeros, np.zeros((m.nu, n)), feedforward, gains), g
+    return Feedback(gains, feedforward), g
 
