@@ -137,8 +137,10 @@ def test_a_hard_mjcf_forcerange_met_at_the_nodes_is_no_warning(tmp_path, capsys)
     tau = _mujoco_torques(record, _nodes(record))
     excess = np.abs(tau).max() - LIMIT
     assert excess <= 1e-6  # ctol: the limit holds at the nodes
+    assert at_nodes, lines
     for line in at_nodes:
         assert line.endswith("% of its range, within the 1 % tolerance")
+        assert " at its range [" in line and "outside" not in line, line
         assert _percent(line) <= 1e-6 / (2 * LIMIT) * 1.01
     assert _between(lines).endswith("within the 1 % tolerance")
 
@@ -240,3 +242,15 @@ def test_validate_lists_each_clamp_once_with_every_run_that_clamps(tmp_path, cap
                     if c.actuator == actuator]  # fmt: skip
             assert named[name].startswith(f"{c.first_time:.4g} s, worst excess "
                                           f"{c.worst_excess:.3g} (")  # fmt: skip
+
+
+def test_a_limit_met_within_the_tolerance_is_said_to_be_at_its_range():
+    """The clamp line's two wordings: "at its range" within the tolerance, "outside"
+    beyond it, with the same actuator, kind, range, time and excess."""
+    from lienewton.harness.validation.rollout import Clamp
+
+    c = Clamp("shoulder", "force", 0.4598, 4.1e-8, (-9.7, 9.7), "plan")
+    assert c.line(within=True) == ("plan: actuator 'shoulder' force at its range [-9.7, 9.7] "
+                                   "from t = 0.4598 s, beyond it by at most 4.1e-08")  # fmt: skip
+    assert c.line() == ("plan: actuator 'shoulder' force outside [-9.7, 9.7] from "
+                        "t = 0.4598 s, worst excess 4.1e-08")  # fmt: skip

@@ -296,7 +296,7 @@ def range_lines(built: BuiltProblem, x) -> list[str]:
     lines = []
     for clamp in validation.plan_limits(built, x):
         within, share = _tolerance_text("clamped", cc.clamp_relative_excess([clamp])[0])
-        lines.append(f"limits: {clamp.line()}: {share}" if within
+        lines.append(f"limits: {clamp.line(within=True)}: {share}" if within
                      else f"warning: outside range: {clamp.line()}: {share}")  # fmt: skip
     return lines
 

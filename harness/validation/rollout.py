@@ -89,11 +89,17 @@ class Clamp:
     range: tuple[float, float]
     where: str
 
-    def line(self) -> str:
+    def line(self, within: bool = False) -> str:
+        """One line; ``within``: the excess is inside the verdict's tolerance (a hard limit
+        met at the nodes to ctol), so the actuator is said to be *at* its range."""
+        span = f"[{self.range[0]:g}, {self.range[1]:g}]"
+        if within:
+            return (f"{self.where}: actuator {self.actuator!r} {self.kind} at its range {span} "
+                    f"from t = {self.first_time:.4g} s, beyond it by at most "
+                    f"{self.worst_excess:.3g}")  # fmt: skip
         return (
-            f"{self.where}: actuator {self.actuator!r} {self.kind} outside "
-            f"[{self.range[0]:g}, {self.range[1]:g}] from t = {self.first_time:.4g} s, worst "
-            f"excess {self.worst_excess:.3g}"
+            f"{self.where}: actuator {self.actuator!r} {self.kind} outside {span} from "
+            f"t = {self.first_time:.4g} s, worst excess {self.worst_excess:.3g}"
         )
 
 
