@@ -219,10 +219,12 @@ class MultiStart:
                 f"{res.nit} iterations, {res.status.name.lower()}, {where}"
             )
         for i, m in enumerate(self.minima):
-            its = ", ".join(str(self.runs[k].result.nit) for k in m.runs)
+            ks = sorted(m.runs)  # start order; m.runs is best first
+            its = ", ".join(str(self.runs[k].result.nit) for k in ks)
+            best = f"; best: start {m.runs[0]}" if len(ks) > 1 else ""
             out.append(
                 f"  minimum {i + 1}: J = {m.fun:.10g}, reached from start(s) "
-                f"{', '.join(map(str, m.runs))} (iterations {its})"
+                f"{', '.join(map(str, ks))} (iterations {its}{best})"
             )
         if self.kept is None:
             out.append("  kept: none (no run has a finite J)")

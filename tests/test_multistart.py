@@ -427,3 +427,22 @@ def test_sweep_without_starts_keeps_its_run_ids(tmp_path):
 def test_sweep_bad_starts_names_the_key(tmp_path, value):
     with pytest.raises(ProblemError, match=r"grid.toml: key 'starts'"):
         _sweep(tmp_path, f"starts = {value}\n")
+
+
+def test_the_minimum_lines_list_their_starts_in_start_order(base_result):
+    """Starts 4, 0 and 3 reach one minimum, start 4 lowest: its line lists 0, 3, 4 with
+    their iterations in that order and names the best start; the kept run is start 4."""
+    funs = [10.0 + 1e-6, 20.0, 25.0, 10.0 + 2e-6, 10.0]
+    x = np.asarray(base_result.x)
+    results = [dataclasses.replace(_result(base_result, f, x), nit=k + 1)
+               for k, f in enumerate(funs)]  # fmt: skip
+    results[1] = _result(base_result, 20.0, x + 1.0)
+    results[2] = _result(base_result, 25.0, x - 1.0)
+    minima, which = ms.group_minima(results)
+    assert minima[0].runs == (4, 0, 3)  # best first, as Minimum documents
+    runs = tuple(ms.StartRun(ms.Start(k, "x0", x), r, w)
+                 for k, (r, w) in enumerate(zip(results, which, strict=True)))  # fmt: skip
+    found = ms.MultiStart("newton", 0, ms.RTOL, ms.ANGLE, runs, minima, ms.kept_index(results))
+    line = next(ln for ln in found.lines() if ln.startswith("  minimum 1:"))
+    assert line.endswith("reached from start(s) 0, 3, 4 (iterations 1, 4, 5; best: start 4)")
+    assert found.lines()[-1] == "  kept: start 4 (converged)"
