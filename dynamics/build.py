@@ -67,7 +67,14 @@ from lienewton.dynamics.loops import LoopClosure
 from lienewton.models.errors import LieNewtonError, LoopClosureError, ProblemError
 from lienewton.models.mjcf import load_binary, load_mjcf
 from lienewton.models.model import Coupling, Model
-from lienewton.models.problem import MAX_CONTROL_POINTS, MAX_POSE, MIN_T_F, Problem, to_si
+from lienewton.models.problem import (
+    MAX_CONTROL_POINTS,
+    MAX_POSE,
+    MIN_T_F,
+    Problem,
+    in_memory_wording,
+    to_si,
+)
 
 if TYPE_CHECKING:
     from lienewton.dynamics.coupled import LinearCouplings
@@ -280,8 +287,18 @@ def build(problem: Problem, threads: int | None = None) -> BuiltProblem:
     Returns:
         The :class:`BuiltProblem`: the objective with the model, problem and structure.
     Raises:
-        ProblemError / ModelError: with the file and key at fault.
+        ProblemError / ModelError: with the file and key at fault (for a problem made by
+            ``Problem.create``, with the argument at fault).
     """
+    if problem.source is not None:
+        return _build(problem, threads)
+    try:
+        return _build(problem, threads)
+    except ProblemError as e:  # worded for a file's keys; the user gave arguments
+        raise ProblemError(in_memory_wording(str(e), problem.name)) from e
+
+
+def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     where = problem.source or problem.name
     model = _load_model(problem, where)
     holds = _holds(problem, model, where)

@@ -489,6 +489,32 @@ class _Origin:
         return key
 
 
+def in_memory_wording(text: str, where: str) -> str:
+    """A build-time message about a problem made by :meth:`Problem.create` (worded for a
+    file, "<where>: key 'cost.weights.x'", "<where>: missing key 'start.elbow' ...") as the
+    constructor's arguments: "Problem.create (<where>): argument 'weights.x'", "...:
+    argument 'start': missing key 'elbow' ..."; other messages keep their text after the
+    new head."""
+    head = f"{where}: "
+    if not text.startswith(head):
+        return text
+    body, origin = text[len(head):], _Origin(PYTHON)
+
+    def arg(key: str) -> str:
+        return origin.key(key)
+
+    m = re.match(r"key '([^']*)'(.*)", body, flags=re.DOTALL)
+    if m:
+        body = f"argument {arg(m.group(1))!r}{m.group(2)}"
+    else:
+        m = re.match(r"missing key '([^']*)\.([^'.]*)'(.*)", body, flags=re.DOTALL)
+        if m:
+            body = f"argument {arg(m.group(1))!r}: missing key {m.group(2)!r}{m.group(3)}"
+        else:
+            body = re.sub(r"key '([^']*)'", lambda k: f"argument {arg(k.group(1))!r}", body)
+    return f"{PYTHON} ({where}): {body}"
+
+
 def _argument_wording(text: str) -> str:
     """A check's message (worded for a file: "key 'x'", "unknown key 'y' in [t]") as the
     constructor's: "argument 'x'", "argument 't': unknown key 'y'"."""

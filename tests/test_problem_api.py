@@ -291,14 +291,46 @@ def test_in_memory_models_name_themselves_in_build_errors_and_records():
     from lienewton.harness.output import source_files
 
     made = Problem.create(two_link_spec(), **{**MOVE, "keyframe": "home"})
-    says = r"^two_link: key 'keyframe': no keyframe 'home' in <MjSpec 'two_link'>; keyframes"
+    says = (r"^Problem.create \(two_link\): argument 'keyframe': no keyframe 'home' in "
+            r"<MjSpec 'two_link'>; keyframes")  # fmt: skip
     with pytest.raises(ProblemError, match=says + r" are \[\]$"):
         lienewton.build(made)
     files = source_files(made)
     assert files["mjcf"] == "<MjSpec 'two_link'>" and files["mjcf_sha256"] is None
     assert files["problem_file"] is None
-    with pytest.raises(ProblemError, match="^two_link: key 'hold': .*needs a model file"):
+    held = r"^Problem.create \(two_link\): argument 'hold': .*needs a model file"
+    with pytest.raises(ProblemError, match=held):
         lienewton.build(Problem.create(two_link_spec(), **MOVE).replace(hold={"elbow": 0.0}))
+
+
+BUILD_BAD = [  # (argument changes, the file's key, the constructor's argument)
+    ({"start": {"shoulder": 0.0}}, "missing key 'start.elbow'",
+     "argument 'start': missing key 'elbow'"),
+    ({"weights": {"wrist": 1.0}}, "key 'cost.weights.wrist'", "argument 'weights.wrist'"),
+    ({"end": {**END, "wrist": 3.0}}, "key 'end.wrist'", "argument 'end.wrist'"),
+    ({"bounds": {"wrist": [0.0, 1.0]}}, "key 'bounds.wrist'", "argument 'bounds.wrist'"),
+    ({"torque_limits": {"wrist": 3.0}}, "key 'cost.torque_limits.wrist'",
+     "argument 'torque_limits.wrist'"),
+    ({"limits": {"velocity": {"wrist": 10.0}}}, "key 'limits.velocity.wrist'",
+     "argument 'limits.velocity.wrist'"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("change", "key", "argument"), BUILD_BAD)
+def test_build_errors_of_a_created_problem_name_the_argument(change, key, argument):
+    """What only the model can refute (a joint or actuator it lacks, a missing pose) is found
+    by build: for a problem file its message names the key, for Problem.create the argument,
+    and the rest of the line is the same."""
+    with pytest.raises(ProblemError) as from_file:
+        lienewton.build(parse_problem(as_toml({**MOVE, **change}), "bad.toml"))
+    with pytest.raises(ProblemError) as created:
+        lienewton.build(Problem.create(TWO_LINK, **{**MOVE, **change}))
+    file_head, made_head = f"bad.toml: {key}", f"Problem.create (two_link): {argument}"
+    file_msg, made_msg = str(from_file.value), str(created.value)
+    assert file_msg.startswith(file_head), file_msg
+    assert made_msg.startswith(made_head), made_msg
+    assert file_msg[len(file_head):] == made_msg[len(made_head):]
+    assert "\n" not in made_msg
 
 
 def test_the_guides_example_runs(monkeypatch):
