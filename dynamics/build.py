@@ -56,6 +56,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lienewton.dynamics import warmup
 from lienewton.dynamics.bspline import (
     ClampedBSpline,
     Quadrature,
@@ -328,6 +329,10 @@ def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     obj = _objective(problem, stage, spline, quad, (q0, qf), cost, (lo, hi), x0, names,
                      (free_end, spec), where)  # fmt: skip
     _check_determined(problem, obj, act, where)
+    # J at x0 is the first kernel call: compile (or load) every kernel a solve of this
+    # problem calls before it, so that the one-line notice precedes a first run's silence
+    # (9 s cold on the two-link before the notice came from the commands' own warm-up)
+    warmup.warm_up(threads, kernels=warmup.kernels_for_structure(loop is not None))
     _check_finite(obj, problem, where)
     _check_constraints(obj, where)
     return BuiltProblem(obj, model, problem, loop, coupled, tuple(act_names),

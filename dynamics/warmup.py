@@ -9,7 +9,9 @@ no timing ever sees a compilation.  The first time it prints one line on stderr
 configuration: the warm-up imports the kernel modules, so sharing a module with the
 configuration made an import cycle.
 
-By default it compiles every group of :data:`KERNEL_GROUPS`; a caller that knows what it
+``build`` calls it before its first evaluation with the groups its problem's solve needs
+(:func:`kernels_for_structure`), so the notice precedes a cold run's first compile.  By
+default it compiles every group of :data:`KERNEL_GROUPS`; a caller that knows what it
 will call can name fewer (:func:`kernels_for` a built problem: ``solve``, ``compare`` and
 ``validate`` of a tree compile no loop kernels).  What the objectives call (measured on
 the two-link): a tree's ``fun`` calls ``tau``, ``grad`` ``first``, ``hess`` ``second`` and
@@ -90,8 +92,13 @@ def kernels_for(built: BuiltProblem) -> tuple[str, ...]:
     of them for a closed chain, all but ``loops`` (5.5–6.1 s of the 11.2–12.5 s) for a tree,
     coupled or not (its stage never builds a :class:`~lienewton.dynamics.loops.LoopClosure`).
     """
-    return KERNEL_GROUPS if built.loop is not None else tuple(
-        g for g in KERNEL_GROUPS if g != "loops")  # fmt: skip
+    return kernels_for_structure(built.loop is not None)
+
+
+def kernels_for_structure(closed_chain: bool) -> tuple[str, ...]:
+    """:func:`kernels_for` before the problem is built (``build`` warms them up before its
+    first evaluation, so that the notice comes before the first compile)."""
+    return KERNEL_GROUPS if closed_chain else tuple(g for g in KERNEL_GROUPS if g != "loops")
 
 
 # The environment variable that caps the compiling processes (default: 2 where two cores

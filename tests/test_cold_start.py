@@ -397,3 +397,43 @@ def test_the_loop_kernels_child_fills_the_cache_or_is_done_without(tmp_path, chi
                            capture_output=True, text=True, timeout=600)  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert again.stdout.split() == ["cached", "True"]
+
+
+_NOTICE_SCRIPT = """
+import sys
+import numba.core.event as ev
+from lienewton.dynamics.build import build
+from lienewton.dynamics.compiled import MESSAGE
+from lienewton.models import problem as problems
+log = []
+class Compiles(ev.Listener):
+    def on_start(self, event):
+        log.append("compile")
+    def on_end(self, event):
+        pass
+class Err:
+    def write(self, s):
+        log.append(s)
+    def flush(self):
+        pass
+err, sys.stderr = sys.stderr, Err()
+with ev.install_listener("numba:compile", Compiles()):
+    build(problems.load_problem("two_link"))
+sys.stderr = err
+first = log.index("compile")
+notice = next(i for i, e in enumerate(log) if e != "compile" and MESSAGE in e)
+print("notice_first", notice < first, "compiles", log.count("compile"))
+"""
+
+
+@pytest.mark.slow
+def test_a_cold_build_says_it_compiles_before_it_compiles(tmp_path):
+    """With an empty cache, build's first evaluation (J at the guess) would compile the
+    forward kernel: the one-line notice comes before any compile, not after seconds of
+    silence."""
+    run = subprocess.run([sys.executable, "-c", _NOTICE_SCRIPT], cwd=ROOT,
+                         env=_env(tmp_path / "empty-cache"), capture_output=True, text=True,
+                         timeout=900)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    words = run.stdout.split()
+    assert words[:2] == ["notice_first", "True"] and int(words[3]) > 0, run.stdout
