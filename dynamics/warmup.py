@@ -41,14 +41,20 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, TextIO
+from typing import Protocol, TextIO
 
 from lienewton.dynamics import assembly, fast, loop_kernel
 from lienewton.dynamics.compiled import MESSAGE, cache_dir, resolve_threads
 from lienewton.models.errors import InputError
 
-if TYPE_CHECKING:
-    from lienewton.dynamics.build import BuiltProblem
+
+class Structured(Protocol):
+    """What :func:`kernels_for` reads of a built problem
+    (:class:`lienewton.dynamics.build.BuiltProblem`, which imports this module)."""
+
+    @property
+    def loop(self) -> object | None: ...
+
 
 # The kernels by what calls them: the tree's three levels (dynamics.fast.run_kernel's
 # ``want`` 0, 1, 2), the closed chains' loop kernels, the assembly of ∇J and ∇²J.
@@ -87,7 +93,7 @@ def _jobs(parallel: bool, groups: Iterable[str] = KERNEL_GROUPS) -> list[tuple[C
     return out
 
 
-def kernels_for(built: BuiltProblem) -> tuple[str, ...]:
+def kernels_for(built: Structured) -> tuple[str, ...]:
     """The groups of :data:`KERNEL_GROUPS` a solve and a validation of ``built`` call: all
     of them for a closed chain, all but ``loops`` (5.5–6.1 s of the 11.2–12.5 s) for a tree,
     coupled or not (its stage never builds a :class:`~lienewton.dynamics.loops.LoopClosure`).

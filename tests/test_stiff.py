@@ -25,14 +25,18 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
 def _spectral_radius(m: mujoco.MjModel, h: float, eps: float = 1e-6) -> float:
-    """The spectral radius of MuJoCo's own one-step RK4 map (qpos, qvel) -> next at qpos0,
-    at rest, without gravity (so only damping and springs shape it), by central
-    differences of ``mj_step`` (mjd_transitionFD does not take RK4)."""
+    """The spectral radius of MuJoCo's own one-step RK4 map (qpos, qvel) -> next at the
+    springs' rest pose (qpos_spring), at rest, without gravity: an equilibrium, so only
+    damping and springs shape it, by central differences of ``mj_step``
+    (mjd_transitionFD does not take RK4).  Not at qpos0: where a spring's reference differs
+    from it, the spring's force through ∂M⁻¹/∂q adds a growing mode of the linearisation
+    that no step removes (|λ| = 1 + 2.7e-6 at half the limit and at 1e-6 of it alike, on a
+    Hypothesis-found tree)."""
     m.opt.timestep = h
     m.opt.integrator = int(mujoco.mjtIntegrator.mjINT_RK4)
     m.opt.gravity[:] = 0.0
     d = mujoco.MjData(m)
-    x0 = np.concatenate([m.qpos0, np.zeros(m.nv)])
+    x0 = np.concatenate([m.qpos_spring, np.zeros(m.nv)])
 
     def step(x):
         mujoco.mj_resetData(m, d)
@@ -57,7 +61,7 @@ def test_the_chosen_step_is_rk4_stable_for_mujocos_linearised_dynamics(spec):
     xml = spec.xml()
     m = mujoco.MjModel.from_xml_string(xml)
     m.dof_damping[:] *= 1e3
-    s = S.time_constants(m)
+    s = S.time_constants(m, m.qpos_spring)  # the pose _spectral_radius linearises at
     assert s.smallest is not None and math.isfinite(s.tau) and math.isfinite(s.rk4_bound)
     assert s.rk4_bound <= S.RK4_REAL_BOUND * s.tau * (1 + 1e-9) or spec.stiffness
     assert _spectral_radius(m, 0.95 * s.rk4_bound) <= 1 + 1e-6
