@@ -789,6 +789,23 @@ def _spline(problem: Problem, where: str, passive: bool = False
             f"of {per}; expected e.g. {control_points_for(S, k, c)} or "
             f"{control_points_for(S + 1, k, c)}, or 'spline.spans' instead"
         )
+    # The fewest control points: more than the degree, and room for one free point beside
+    # the fixed ends (eq. 5's p_1 = p_2 = q0, p_{m−1} = p_m = q_f; the third with
+    # fix_acceleration; a terminal penalty frees the end).  Said here with the key, before
+    # ClampedBSpline and the objective refuse the count without it.
+    nfix = 3 if problem.fix_acceleration else 2
+    nend = 0 if problem.terminal is not None else nfix
+    least = max(k + 1, nfix + nend + 1)
+    if isinstance(m, int | np.integer) and m < least:
+        reason = (f"more than the degree {k}" if least == k + 1 else
+                  f"{nfix} fixed at the start, {nend} at the end, and one free")  # fmt: skip
+        if key == "spline.control_points":
+            raise ProblemError(f"{where}: key '{key}': got {m}, expected at least {least} "
+                               f"({reason})")  # fmt: skip
+        S_min = next(n for n in range(1, least + 1) if control_points_for(n, k, c) >= least)
+        raise ProblemError(f"{where}: key '{key}': got {problem.spans}, which gives {m} control "
+                           f"points; expected at least {S_min} ({least} control points: "
+                           f"{reason})")  # fmt: skip
     # Checked here rather than in parse_problem: a sweep replaces control_points.
     if isinstance(m, int | np.integer) and m > MAX_CONTROL_POINTS:
         raise ProblemError(

@@ -313,6 +313,9 @@ BUILD_BAD = [  # (argument changes, the file's key, the constructor's argument)
      "argument 'torque_limits.wrist'"),
     ({"limits": {"velocity": {"wrist": 10.0}}}, "key 'limits.velocity.wrist'",
      "argument 'limits.velocity.wrist'"),
+    ({"control_points": 4}, "key 'spline.control_points'", "argument 'control_points'"),
+    ({"control_points": 6, "fix_acceleration": True}, "key 'spline.control_points'",
+     "argument 'control_points'"),
 ]  # fmt: skip
 
 
@@ -347,3 +350,19 @@ def test_the_guides_example_runs(monkeypatch):
     exec(compile(code, "docs/guide.md", "exec"), namespace)  # noqa: S102
     assert namespace["result"].success
     assert lienewton.validate(namespace["built"], namespace["result"]).verdict == "pass"
+
+
+@pytest.mark.parametrize(("change", "says"), [
+    ({"control_points": 4}, "got 4, expected at least 5 (2 fixed at the start, 2 at the end, "
+                            "and one free)"),
+    ({"control_points": 6, "fix_acceleration": True},
+     "got 6, expected at least 7 (3 fixed at the start, 3 at the end, and one free)"),
+    ({"control_points": 3, "terminal": {"position_weight": 1.0}},
+     "got 3, expected at least 4 (more than the degree 3)"),
+])  # fmt: skip
+def test_too_few_control_points_name_the_key_and_the_count_needed(change, says):
+    """Too few control points for the fixed ends (eq. 5) or the degree: the file's key and
+    the fewest that work, before the spline or the objective refuse the count."""
+    with pytest.raises(ProblemError) as e:
+        lienewton.build(parse_problem(as_toml({**MOVE, **change}), "few.toml"))
+    assert str(e.value) == f"few.toml: key 'spline.control_points': {says}"

@@ -148,6 +148,11 @@ def test_counts_that_over_determine_the_motion_are_refused(tmp_path, spline, col
         (lambda d: d["spline"].update(continuity=3), r"key 'spline.continuity': got 3, expected "
                                                      r"an integer in \[1, degree − 1 = 2\]"),
         (lambda d: d["spline"].update(spans=0), r"key 'spline.spans'"),
+        # one C1 span has 4 control points, the fixed ends need 5
+        (lambda d: d["spline"].update(spans=1), r"key 'spline.spans': got 1, which gives 4 "
+                                                r"control points; expected at least 2 \(5 "
+                                                r"control points: 2 fixed at the start, 2 at "
+                                                r"the end, and one free\)$"),
         (lambda d: d.update(collocation={"points": 2}), r"unknown key 'points' in \[collocation\]"),
         (lambda d: d["start"].pop("hinge_1"), r"missing key 'start.hinge_1': 'hinge_1' is a "
                                               r"passive joint .*cannot be posed"),
