@@ -801,7 +801,7 @@ def _spline(problem: Problem, where: str, passive: bool = False
                   f"{nfix} fixed at the start, {nend} at the end, and one free")  # fmt: skip
         if key == "spline.control_points":
             raise ProblemError(f"{where}: key '{key}': got {m}, expected at least {least} "
-                               f"({reason})")  # fmt: skip
+                               f"control points ({reason})")  # fmt: skip
         S_min = next(n for n in range(1, least + 1) if control_points_for(n, k, c) >= least)
         raise ProblemError(f"{where}: key '{key}': got {problem.spans}, which gives {m} control "
                            f"points; expected at least {S_min} ({least} control points: "

@@ -353,12 +353,13 @@ def test_the_guides_example_runs(monkeypatch):
 
 
 @pytest.mark.parametrize(("change", "says"), [
-    ({"control_points": 4}, "got 4, expected at least 5 (2 fixed at the start, 2 at the end, "
-                            "and one free)"),
+    ({"control_points": 4}, "got 4, expected at least 5 control points (2 fixed at the start, "
+                            "2 at the end, and one free)"),
     ({"control_points": 6, "fix_acceleration": True},
-     "got 6, expected at least 7 (3 fixed at the start, 3 at the end, and one free)"),
+     "got 6, expected at least 7 control points (3 fixed at the start, 3 at the end, and one "
+     "free)"),
     ({"control_points": 3, "terminal": {"position_weight": 1.0}},
-     "got 3, expected at least 4 (more than the degree 3)"),
+     "got 3, expected at least 4 control points (more than the degree 3)"),
 ])  # fmt: skip
 def test_too_few_control_points_name_the_key_and_the_count_needed(change, says):
     """Too few control points for the fixed ends (eq. 5) or the degree: the file's key and
