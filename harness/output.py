@@ -272,14 +272,19 @@ def comparison_cells(name: str, r: Result) -> tuple[str, ...]:
 
 
 def format_result(problem: str, solver: str, result: Result, tol: float | None = None) -> str:
-    """A few lines summarising one run: solver, status, iterations, J, ‖g‖, time, bounds."""
+    """A few lines summarising one run: solver, status (with the test that ended it), the
+    run's own account where it gives one (``detail``: e.g. how the augmented Lagrangian
+    reached its KKT point), iterations, J, ‖g‖, time, bounds, and a constrained run's rows."""
     n = result.x.size
     active = int(np.count_nonzero(result.active_lower) + np.count_nonzero(result.active_upper))
     gline = _num(result.grad_norm, ".3e") + (f" (tol {tol:g})" if tol is not None else "")
     lines = [
         ("problem", problem),
         ("solver", solver),
-        ("status", f"{result.status.name.lower()} ({result.message})"),
+        # the test that ended the run beside the status, and how it got there on its own
+        # line (one parenthesis, not nested ones)
+        ("status", f"{result.status.name.lower()} ({result.stopped_by or result.status.message})"),
+        *([("detail", result.detail)] if result.detail else []),
         ("iterations", str(result.nit)),
         ("J", _num(result.fun, ".10g")),
         ("‖g‖", gline),
