@@ -291,11 +291,12 @@ def build(problem: Problem, threads: int | None = None) -> BuiltProblem:
         ProblemError / ModelError: with the file and key at fault (for a problem made by
             ``Problem.create``, with the argument at fault).
     """
-    if problem.source is not None:
-        return _build(problem, threads)
     try:
         return _build(problem, threads)
-    except ProblemError as e:  # worded for a file's keys; the user gave arguments
+    except ProblemError as e:
+        if problem.source is not None:
+            raise
+        # worded for a file's keys; the user gave Problem.create's arguments
         raise ProblemError(in_memory_wording(str(e), problem.name)) from e
 
 

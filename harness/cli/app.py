@@ -61,8 +61,8 @@ COMMAND_MODULES: dict[str, tuple[str, str]] = {
 
 # Commands that run the compiled kernels: main() compiles them (or loads them from numba's
 # cache) before the command starts, so no budget or timing ever includes a compilation.
-# ``solve``, ``compare`` and ``validate`` warm up only what their one problem calls
-# (dynamics.warmup.kernels_for), after building it and before any clock starts.
+# ``solve``, ``compare`` and ``validate`` warm up only what their one problem calls: its
+# ``build`` does (dynamics.warmup.kernels_for_structure), before any clock starts.
 KERNEL_COMMANDS = frozenset({"report", "paper", "sweep", "bench"})
 
 

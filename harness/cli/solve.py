@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 
 from lienewton import models, solvers
-from lienewton.dynamics import warmup
 from lienewton.dynamics.build import BuiltProblem, build
 from lienewton.harness import output
 from lienewton.harness.cli.common import NOT_CONVERGED_EXIT, UsageError, arg, command
@@ -61,9 +60,9 @@ def _load(args: argparse.Namespace):
         changes["control_points"] = args.control_points
     if args.degree is not None:
         changes["degree"] = args.degree
-    built = build(problem.replace(**changes) if changes else problem)
-    warmup.warm_up(kernels=warmup.kernels_for(built))  # before any solver's clock
-    return built
+    # build warms up the kernels the solve calls (warmup.kernels_for_structure): before any
+    # solver's clock
+    return build(problem.replace(**changes) if changes else problem)
 
 
 def _check_solvers(names: Sequence[str]) -> list[str]:

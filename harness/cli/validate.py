@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 
 from lienewton import solvers
-from lienewton.dynamics import warmup
 from lienewton.dynamics.build import build
 from lienewton.harness import output
 from lienewton.harness.cli.common import NOT_CONVERGED_EXIT, UsageError, arg, command
@@ -83,8 +82,7 @@ def _validate(args: argparse.Namespace) -> int:
     with quiet:
         target = Path(args.target)
         if target.suffix == ".json":  # every field checked (harness/validation/record.py)
-            built, x = plan_from_record(target)
-            warmup.warm_up(kernels=warmup.kernels_for(built))
+            built, x = plan_from_record(target)  # its build warms up the kernels
             if args.timestep is not None:
                 bounds.check_replay(built.objective.spline.t_f, args.timestep)
         else:
@@ -92,8 +90,8 @@ def _validate(args: argparse.Namespace) -> int:
             built = build(problem)
             if args.timestep is not None:  # before the solve, not after it
                 bounds.check_replay(built.objective.spline.t_f, args.timestep)
-            warmup.warm_up(kernels=warmup.kernels_for(built))
-            # the problem's own stopping test, as `solve PROBLEM` uses it
+            # (build warmed up the kernels the solve calls) the problem's own stopping test,
+            # as `solve PROBLEM` uses it
             criterion, tol = default_tolerance(problem, None, None)
             result = solvers.minimize(built.objective, method="newton", tol=tol,
                                       criterion=criterion)  # fmt: skip
