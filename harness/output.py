@@ -283,7 +283,7 @@ def format_result(problem: str, solver: str, result: Result, tol: float | None =
         ("solver", solver),
         # the test that ended the run beside the status, and how it got there on its own
         # line (one parenthesis, not nested ones)
-        ("status", f"{result.status.name.lower()} ({result.stopped_by or result.status.message})"),
+        ("status", f"{result.status.name.lower()} ({result.ended_by})"),
         *([("detail", result.detail)] if result.detail else []),
         ("iterations", str(result.nit)),
         ("J", _num(result.fun, ".10g")),

@@ -493,26 +493,19 @@ def in_memory_wording(text: str, where: str) -> str:
     """A build-time message about a problem made by :meth:`Problem.create` (worded for a
     file, "<where>: key 'cost.weights.x'", "<where>: missing key 'start.elbow' ...") as the
     constructor's arguments: "Problem.create (<where>): argument 'weights.x'", "...:
-    argument 'start': missing key 'elbow' ..."; other messages keep their text after the
-    new head."""
+    argument 'start': missing key 'elbow' ..." (:func:`_argument_wording`, the create-time
+    checks' wording, on the keys renamed to arguments); a key named later in the line
+    becomes an argument too; other messages keep their text after the new head."""
     head = f"{where}: "
     if not text.startswith(head):
         return text
-    body, origin = text[len(head):], _Origin(PYTHON)
-
-    def arg(key: str) -> str:
-        return origin.key(key)
-
-    m = re.match(r"key '([^']*)'(.*)", body, flags=re.DOTALL)
-    if m:
-        body = f"argument {arg(m.group(1))!r}{m.group(2)}"
-    else:
-        m = re.match(r"missing key '([^']*)\.([^'.]*)'(.*)", body, flags=re.DOTALL)
-        if m:
-            body = f"argument {arg(m.group(1))!r}: missing key {m.group(2)!r}{m.group(3)}"
-        else:
-            body = re.sub(r"key '([^']*)'", lambda k: f"argument {arg(k.group(1))!r}", body)
-    return f"{PYTHON} ({where}): {body}"
+    origin = _Origin(PYTHON)
+    body = re.sub(r"key '([^']*)'", lambda k: f"key {origin.key(k.group(1))!r}",
+                  text[len(head):])  # fmt: skip
+    worded = _argument_wording(f"{PYTHON}: {body}")[len(PYTHON) + 2:]
+    if worded == body:  # no key at the head
+        worded = re.sub(r"key '([^']*)'", r"argument '\1'", body)
+    return f"{PYTHON} ({where}): {worded}"
 
 
 def _argument_wording(text: str) -> str:

@@ -158,7 +158,12 @@ class Result:
 
     def __post_init__(self) -> None:
         # Derived, so that they can never disagree with ``status``.
-        said = self.stopped_by or self.status.message  # the test that really ended it
-        text = said + (f": {self.detail}" if self.detail else "")
+        text = self.ended_by + (f": {self.detail}" if self.detail else "")
         object.__setattr__(self, "message", text)
         object.__setattr__(self, "success", self.status is Status.CONVERGED)
+
+    @property
+    def ended_by(self) -> str:
+        """The test that really ended the run: ``stopped_by``, else ``status.message``
+        (``message`` without the ``detail``)."""
+        return self.stopped_by or self.status.message
