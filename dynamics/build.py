@@ -791,11 +791,11 @@ def _spline(problem: Problem, where: str, passive: bool = False
             f"{control_points_for(S + 1, k, c)}, or 'spline.spans' instead"
         )
     # The fewest control points: more than the degree, and room for one free point beside
-    # the fixed ends (eq. 5's p_1 = p_2 = q0, p_{m−1} = p_m = q_f; the third with
-    # fix_acceleration; a terminal penalty frees the end).  Said here with the key, before
-    # ClampedBSpline and the objective refuse the count without it.
-    nfix = 3 if problem.fix_acceleration else 2
-    nend = 0 if problem.terminal is not None else nfix
+    # the fixed ends.  Said here with the key, before ClampedBSpline and the objective
+    # refuse the count without it.
+    from lienewton.dynamics.objective import fixed_ends
+
+    nfix, nend = fixed_ends(problem.fix_acceleration, problem.terminal is not None)
     least = max(k + 1, nfix + nend + 1)
     if isinstance(m, int | np.integer) and m < least:
         reason = (f"more than the degree {k}" if least == k + 1 else

@@ -131,6 +131,14 @@ class TreeTorques:
         )
 
 
+def fixed_ends(fix_acceleration: bool, terminal: bool) -> tuple[int, int]:
+    """(control points fixed at the start, at the end): p₁ = p₂ = q0 and p_{m−1} = p_m = q_f
+    (eq. 5: the motion starts and ends at rest), the third ones too with
+    ``fix_acceleration``; a terminal penalty (``terminal``) frees the end."""
+    nfix = 3 if fix_acceleration else 2
+    return nfix, 0 if terminal else nfix
+
+
 class TrajectoryObjective:
     """J over the free B-spline control points; implements ``lienewton.solvers.Objective``.
 
@@ -203,14 +211,13 @@ class TrajectoryObjective:
                 "(not in [end]); expected no [terminal] penalty and no fix_acceleration with "
                 "free ends (give every joint an end pose)"
             )
-        nfix = 3 if fix_acceleration else 2
+        nfix, nend = fixed_ends(fix_acceleration, terminal is not None)
         if fix_acceleration and k < 2:
             raise ProblemError("fix_acceleration needs a spline degree >= 2")
         if terminal is not None and fix_acceleration:
             raise ProblemError(
                 "a terminal penalty frees the end, so fix_acceleration cannot fix it"
             )
-        nend = 0 if terminal is not None else nfix
         if m < nfix + nend + 1:
             raise ProblemError(
                 f"spline control points: got {m}, expected at least {nfix + nend + 1} "
