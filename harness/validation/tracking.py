@@ -208,14 +208,18 @@ class LQRGains:
     actuators: tuple[str, ...]
     law: ClassVar[str] = "time-varying LQR feedback"
 
+    def gain_norms(self) -> np.ndarray:
+        """(K,) ‖K_k‖₂ at the steps the replay samples (the last row never is)."""
+        return np.linalg.norm(self.K[:-1], ord=2, axis=(1, 2))
+
     def text(self) -> str:
-        norms = np.linalg.norm(self.K[:-1], ord=2, axis=(1, 2))
+        norms = self.gain_norms()
         return (f"LQR on MuJoCo's step linearised along the plan, Bryson's weights δq = "
                 f"{self.q_tol:g}, δq̇ = {self.v_tol:.3g} per s, δu = the plan's largest force "
                 f"per actuator; ‖K_k‖₂ from {norms.min():.3g} to {norms.max():.3g}")  # fmt: skip
 
     def to_json(self, names) -> dict:
-        norms = np.linalg.norm(self.K[:-1], ord=2, axis=(1, 2))
+        norms = self.gain_norms()
         return {
             "law": "lqr",
             "q_tol": self.q_tol,
