@@ -270,18 +270,42 @@ class TrajectoryConstraints:
 
     def values(self, x) -> np.ndarray:
         """c(x) (m,); NaN where the loops cannot close (the objective's f is +inf there)."""
-        C = self.obj.control_points(x)
-        out = []
         try:
-            for g in self.groups:
-                o = self.outputs.value(*g.sampling.states(C))
-                out.append(self._rows(g, o).ravel())
-            for b in self.targets:
-                q = self._q(self.outputs.value(*b.sampling.states(C)))
-                out.append(b.target.value(self.obj.stage.model, q)[0])
+            return self._values(self.obj.control_points(x))
         except LoopClosureError as e:
             self.obj.infeasible = str(e)
             return np.full(self.m, np.nan)
+
+    def cost_and_values(self, x) -> tuple[float, np.ndarray]:
+        """(J(x), c(x)) with one pass of the stage at the cost's nodes, where the objective's
+        ``fun`` and :meth:`values` would make one each: the outputs there give J's
+        integrand (their first ``nu`` columns, the stage's u) and the rows on those nodes.
+        (+inf, NaN) where the loops cannot close. The reference is ``(obj.fun(x),
+        values(x))`` (tests/test_constraints.py, ``check_constraint_derivatives``)."""
+        obj = self.obj
+        if not (self.groups and self.groups[0].on_cost):
+            return obj.fun(x), self.values(x)
+        C = obj.control_points(x)
+        try:
+            o = self.outputs.value(*obj.sampling.states(C))
+            c = self._values(C, o)
+        except LoopClosureError as e:
+            obj.infeasible = str(e)
+            return np.inf, np.full(self.m, np.nan)
+        u = o[:, : self.layout.nu]
+        return float(obj.quad.w @ obj.cost.value(u)) + obj.terminal_penalty(x)[0], c
+
+    def _values(self, C, cost_outputs=None) -> np.ndarray:
+        """c (m,) at control points C; ``cost_outputs`` the outputs at the cost's nodes, if
+        known. Raises LoopClosureError."""
+        out = []
+        for g in self.groups:
+            o = cost_outputs if g.on_cost and cost_outputs is not None else \
+                self.outputs.value(*g.sampling.states(C))  # fmt: skip
+            out.append(self._rows(g, o).ravel())
+        for b in self.targets:
+            q = self._q(self.outputs.value(*b.sampling.states(C)))
+            out.append(b.target.value(self.obj.stage.model, q)[0])
         return np.concatenate(out) if out else np.zeros(0)
 
     def jacobian(self, x) -> tuple[np.ndarray, scipy.sparse.csr_array]:

@@ -483,6 +483,15 @@ class TrajectoryObjective:
                 ab[(i - i2) * d, i2 * d : (i2 + 1) * d] += P[i, i2]
         return ab
 
+    def fun_and_values(self, x) -> tuple[float, np.ndarray]:
+        """(J(x), c(x)) in one pass of the stage at the cost's nodes (the
+        ``lienewton.solvers.constraints`` fast path for a line search's trial points; the
+        constraints' :meth:`~lienewton.dynamics.constraints.TrajectoryConstraints.cost_and_values`).
+        Unconstrained: (J(x), an empty c)."""
+        if self.constraints is None:
+            return self.fun(x), np.zeros(0)
+        return self.constraints.cost_and_values(x)
+
     def lagrangian_hess(self, x, mult, obj_factor: float = 1.0):
         """(J, ∇J, c, Jc, H) with H = obj_factor·∇²J + Σ_i mult_i ∇²c_i in one pass of the
         stage (the ``lienewton.solvers.constraints`` fast path; the constraints'

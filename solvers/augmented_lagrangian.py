@@ -17,7 +17,8 @@ max(0, μ̄⁻ + ρ_i g⁻) (inequality rows): ψ is the first-order multiplier 
 ``newton`` the Hessian is exact and banded: ∇²J + Σ ψ_i ∇²c_i + Jcᵀ D Jc, D_i = ρ_i on the
 equalities and on the active sides (μ̄ + ρ_i g > 0), 0 elsewhere (the PHR function is C¹, and
 this is its generalised Hessian). An objective offering ``lagrangian_hess(x, mult)`` gives
-∇²J + Σ ψ_i ∇²c_i in one pass (ψ from c at x, which the line search has evaluated there).
+∇²J + Σ ψ_i ∇²c_i in one pass (ψ from c at x, which the line search has evaluated there),
+and one offering ``fun_and_values(x)`` gives J and c at a trial point in one pass.
 
 Outer loop: Birgin & Martínez, *Practical Augmented Lagrangian Methods for Constrained
 Optimization*, SIAM 2014, Algorithm 4.1 (ALGENCAN 3.1.1's ``auglag`` for the parameters).
@@ -430,14 +431,26 @@ class Subproblem:
             return dense_gram(Jc, d)
         return banded_gram(Jc, d, self.bandwidth, self.pattern)
 
-    def fun(self, x: np.ndarray) -> float:
-        """L_A(x): +inf where c is not finite (as an infeasible f), NaN where J is NaN."""
+    def _value(self, x: np.ndarray) -> Point:
+        """J and c at x (c None where J is not finite), in one pass where the objective
+        offers ``fun_and_values``."""
+        fused = getattr(self.problem, "fun_and_values", None)
+        if fused is not None:
+            f, c = fused(x)
+            f = float(f)
+            return Point(f, np.asarray(c, dtype=float) if math.isfinite(f) else None)
         f = float(self.problem.fun(x))
         if not math.isfinite(f):
-            self._remember(x, Point(f))
+            return Point(f)
+        return Point(f, np.asarray(self.cons.values(x), dtype=float))
+
+    def fun(self, x: np.ndarray) -> float:
+        """L_A(x): +inf where c is not finite (as an infeasible f), NaN where J is NaN."""
+        point = self._value(x)
+        self._remember(x, point)
+        f, c = point.f, point.c
+        if c is None:
             return f
-        c = np.asarray(self.cons.values(x), dtype=float)
-        self._remember(x, Point(f, c))
         if not np.isfinite(c).all():
             return math.inf
         return f + self.penalty(c).value
@@ -505,9 +518,7 @@ class Subproblem:
         if known is not None and (known.c is not None or not math.isfinite(known.f)):
             return known
         self.extra_nfev += 1
-        f = float(self.problem.fun(x))
-        c = np.asarray(self.cons.values(x), dtype=float) if math.isfinite(f) else None
-        point = Point(f, c)
+        point = self._value(x)
         self._remember(x, point)
         return point
 

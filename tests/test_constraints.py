@@ -186,6 +186,10 @@ def check_constraint_derivatives(obj, x, rng, rtol=1e-6):
     want = 0.7 * H0.to_dense() + Hd
     assert_rel(Hl.to_dense(), want, 1e-10, atol=1e-12 * np.abs(want).max(), batched=False,
                what="obj_factor ∇²J + Σμ∇²c (one pass)")  # fmt: skip
+    # the line search's one pass for J and c equals the two separate passes
+    f1, c1 = obj.fun_and_values(x)
+    assert f1 == pytest.approx(obj.fun(x), rel=1e-14)
+    assert_rel(c1, c, 1e-14, atol=1e-300, batched=False, what="c (J's pass)")
     return c, Jd
 
 
@@ -382,3 +386,22 @@ def test_closed_chain_target_rows_against_central_differences():
     rng = np.random.default_rng(12)
     obj = built.objective
     check_constraint_derivatives(obj, _x(obj, rng, 0.02), rng)
+
+
+def test_one_pass_of_cost_and_rows_where_the_loop_cannot_close(tmp_path):
+    """fun_and_values, the line search's one pass for J and c, agrees with the separate
+    passes where they are +inf and NaN too (a closed chain pulled beyond closing), and on
+    rows that are not on the cost's nodes (the cart-pole's collocation points)."""
+    built = _bundled_with_rows(tmp_path, "closed_chain", {"force": {"joint1": (-40.0, 40.0)}})
+    obj = built.objective
+    rng = np.random.default_rng(0)
+    far = obj.x0 + 3.0 * rng.standard_normal(obj.n)
+    assert obj.fun(far) == np.inf and np.isnan(obj.constraints.values(far)).all()
+    f, c = obj.fun_and_values(far)
+    assert f == np.inf and c.shape == (obj.constraints.m,) and np.isnan(c).all()
+    assert "loop" in obj.infeasible
+    cart = build(load_problem("cartpole")).objective
+    x = _x(cart, rng)
+    f, c = cart.fun_and_values(x)
+    assert f == pytest.approx(cart.fun(x), rel=1e-14)
+    assert_rel(c, cart.constraints.values(x), 1e-14, atol=1e-300, batched=False, what="c")
