@@ -28,12 +28,9 @@ nothing.  The spec and answer are the Crocoddyl script's
 Every answer carries ``versions`` (drake, numpy).
 """
 
-import os
-import tempfile
-import time
 
 import numpy as np
-from peer_drake_common import interp, ipopt_iterations, run
+from peer_drake_common import collocation, initial_guess, interp, run, solve_ipopt, status
 
 
 def plant_for(spec):
@@ -110,68 +107,33 @@ def check(spec):
 
 
 def solve(spec):
-    from pydrake.planning import DirectCollocation
-    from pydrake.solvers import IpoptSolver, SolverOptions
-    from pydrake.trajectories import PiecewisePolynomial
-
     plant, ctx, perm, B = plant_for(spec)
     n = plant.num_velocities()
-    N, t_f = int(spec["N"]), float(spec["t_f"])
-    h = t_f / N
+    N = int(spec["N"])
     w = np.asarray(spec["weights"], float)
-    dc = DirectCollocation(plant, ctx, num_time_samples=N + 1, minimum_time_step=h,
-                           maximum_time_step=h,
-                           input_port_index=plant.get_actuation_input_port().get_index())
-    dc.AddEqualTimeIntervalsConstraints()
-    prog = dc.prog()
-
-    def to_plant(z):
-        z = np.asarray(z, float)
-        out = np.zeros(2 * n)
-        out[perm], out[n + perm] = z[:n], z[n:]
-        return out
-
-    x0, xf = to_plant(spec["x0"]), to_plant(spec["xf"])
-    prog.AddBoundingBoxConstraint(x0, x0, dc.initial_state())
-    prog.AddBoundingBoxConstraint(xf, xf, dc.final_state())
+    dc, prog, to_plant = collocation(plant, ctx, spec, perm)
     tau = B @ dc.input()  # joint torques, plant order
     Wp = np.zeros(n)
     Wp[perm] = w
     dc.AddRunningCost(sum(Wp[j] * tau[j] * tau[j] for j in range(n)))
     init = spec["initial"]
-    t = np.linspace(0.0, t_f, N + 1)
-    qi, vi = interp(init["t"], init["q"], t), interp(init["t"], init["v"], t)
-    ui = interp(init["t"], init["tau"], t)
-    X = np.array([to_plant(np.r_[qi[k], vi[k]]) for k in range(N + 1)]).T
-    U = np.zeros((n, N + 1))
-    U[perm] = ui.T
-    U = B.T @ U
-    dc.SetInitialTrajectory(PiecewisePolynomial.FirstOrderHold(t, U),
-                            PiecewisePolynomial.FirstOrderHold(t, X))
-    options = SolverOptions()
-    fd, log = tempfile.mkstemp(suffix=".ipopt.txt")
-    os.close(fd)
-    ipopt = IpoptSolver().solver_id()
-    for key, value in (("tol", float(spec["tol"])), ("max_iter", int(spec["max_iter"])),
-                       ("print_level", 0), ("output_file", log), ("file_print_level", 3)):
-        options.SetOption(ipopt, key, value)
-    solver = IpoptSolver()
-    t0 = time.perf_counter()
-    result = solver.Solve(prog, None, options)
-    solve_s = time.perf_counter() - t0
-    iterations = ipopt_iterations(log)
-    os.unlink(log)
+
+    def inputs(t):
+        U = np.zeros((n, N + 1))
+        U[perm] = interp(init["t"], init["tau"], t).T
+        return B.T @ U
+
+    initial_guess(dc, spec, to_plant, inputs)
+    result, solve_s, iterations = solve_ipopt(prog, spec)
     Xs = np.column_stack([result.GetSolution(dc.state(k)) for k in range(N + 1)])
     Us = np.column_stack([result.GetSolution(dc.input(k)) for k in range(N + 1)])
     taus = (B @ Us)[perm].T
-    status = "converged" if result.is_success() else \
-        result.get_solver_details().ConvertStatusToString()
     times = dc.GetSampleTimes(result)
     return {
         "t": np.asarray(times).tolist(), "hold": "foh", "tau": taus.tolist(),
         "q": Xs[perm].T.tolist(), "v": Xs[n + perm].T.tolist(),
-        "iterations": iterations, "status": status, "cost": float(result.get_optimal_cost()),
-        "solve_s": solve_s,
+        "iterations": iterations, "status": status(result),
+        "cost": float(result.get_optimal_cost()), "solve_s": solve_s,
     }
 
 

@@ -33,12 +33,9 @@ applies gear × ctrl ≤ 10 N), so the bounds are the spec's constraints instead
 Every answer carries ``versions`` (drake, numpy).
 """
 
-import os
-import tempfile
-import time
 
 import numpy as np
-from peer_drake_common import interp, ipopt_iterations, run
+from peer_drake_common import collocation, initial_guess, interp, run, solve_ipopt, status
 
 
 def plant_for(spec):
@@ -98,30 +95,11 @@ def check(spec):
 
 
 def solve(spec):
-    from pydrake.planning import DirectCollocation
-    from pydrake.solvers import IpoptSolver, SolverOptions
-    from pydrake.trajectories import PiecewisePolynomial
-
     plant, ctx, perm = plant_for(spec)
     n, nu = plant.num_velocities(), plant.num_actuators()
-    N, t_f = int(spec["N"]), float(spec["t_f"])
-    h = t_f / N
+    N = int(spec["N"])
     w = np.asarray(spec["weights"], float)
-    dc = DirectCollocation(plant, ctx, num_time_samples=N + 1, minimum_time_step=h,
-                           maximum_time_step=h,
-                           input_port_index=plant.get_actuation_input_port().get_index())
-    dc.AddEqualTimeIntervalsConstraints()
-    prog = dc.prog()
-
-    def to_plant(z):
-        z = np.asarray(z, float)
-        out = np.zeros(2 * n)
-        out[perm], out[n + perm] = z[:n], z[n:]
-        return out
-
-    x0, xf = to_plant(spec["x0"]), to_plant(spec["xf"])
-    prog.AddBoundingBoxConstraint(x0, x0, dc.initial_state())
-    prog.AddBoundingBoxConstraint(xf, xf, dc.final_state())
+    dc, prog, to_plant = collocation(plant, ctx, spec, perm)
     u = dc.input()
     dc.AddRunningCost(sum(w[k] * u[k] * u[k] for k in range(nu)))
     lo, hi = spec.get("u_lower"), spec.get("u_upper")
@@ -130,36 +108,18 @@ def solve(spec):
             prog.AddBoundingBoxConstraint(np.asarray(lo, float), np.asarray(hi, float),
                                           dc.input(k))
     init = spec["initial"]
-    t = np.linspace(0.0, t_f, N + 1)
-    qi, vi = interp(init["t"], init["q"], t), interp(init["t"], init["v"], t)
-    ui = interp(init["t"], init["u"], t)
-    X = np.array([to_plant(np.r_[qi[k], vi[k]]) for k in range(N + 1)]).T
-    dc.SetInitialTrajectory(PiecewisePolynomial.FirstOrderHold(t, ui.T),
-                            PiecewisePolynomial.FirstOrderHold(t, X))
-    options = SolverOptions()
-    fd, log = tempfile.mkstemp(suffix=".ipopt.txt")
-    os.close(fd)
-    ipopt = IpoptSolver().solver_id()
-    for key, value in (("tol", float(spec["tol"])), ("max_iter", int(spec["max_iter"])),
-                       ("print_level", 0), ("output_file", log), ("file_print_level", 3)):
-        options.SetOption(ipopt, key, value)
-    solver = IpoptSolver()
-    t0 = time.perf_counter()
-    result = solver.Solve(prog, None, options)
-    solve_s = time.perf_counter() - t0
-    iterations = ipopt_iterations(log)
-    os.unlink(log)
+    t = initial_guess(dc, spec, to_plant, lambda t: interp(init["t"], init["u"], t).T)
+    result, solve_s, iterations = solve_ipopt(prog, spec)
     Us = np.column_stack([result.GetSolution(dc.input(k)) for k in range(N + 1)])
-    status = "converged" if result.is_success() else \
-        result.get_solver_details().ConvertStatusToString()
     xtraj = dc.ReconstructStateTrajectory(result)
     ts = np.asarray(spec.get("sample_times", t.tolist()), float)
     S = np.column_stack([xtraj.value(float(tk)).ravel() for tk in ts])
     return {
         "t": np.asarray(dc.GetSampleTimes(result)).tolist(), "hold": "foh",
         "u": Us.T.tolist(), "sample_t": ts.tolist(), "sample_q": S[perm].T.tolist(),
-        "sample_v": S[n + perm].T.tolist(), "iterations": iterations, "status": status,
-        "cost": float(result.get_optimal_cost()), "solve_s": solve_s,
+        "sample_v": S[n + perm].T.tolist(), "iterations": iterations,
+        "status": status(result), "cost": float(result.get_optimal_cost()),
+        "solve_s": solve_s,
     }
 
 

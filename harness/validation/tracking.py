@@ -117,6 +117,11 @@ class Gains:
             )
         return "; ".join(parts) or "none"
 
+    def joint_stiffness(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(k_p, k_d) that the feedback adds to the joints, each (K+1, n): RK4's stability
+        bound must hold with them (validate shortens the tracking replay's step)."""
+        return self.kp, self.kd
+
     def to_json(self, names) -> dict:
         """Per joint: the gains' range along the plan ([min, max]) and their source."""
         def span(a):
@@ -207,6 +212,11 @@ class LQRGains:
     u_scale: np.ndarray
     actuators: tuple[str, ...]
     law: ClassVar[str] = "time-varying LQR feedback"
+
+    def joint_stiffness(self) -> None:
+        """None: the LQR is designed for the discrete step it runs at, so it needs no
+        smaller one (:meth:`Gains.joint_stiffness`)."""
+        return None
 
     def gain_norms(self) -> np.ndarray:
         """(K,) ‖K_k‖₂ at the steps the replay samples (the last row never is)."""

@@ -770,11 +770,11 @@ def validate(
     track_step, fb, gains = timestep, None, None
     if tracking:
         fb, gains = track.feedback(built, x, m0, timestep)
-        if integrator == "rk4" and isinstance(gains, track.Gains):  # PD adds stiffness
-            # and damping (an LQR is designed for the discrete step: no smaller one needed)
+        added = gains.joint_stiffness()
+        if integrator == "rk4" and added is not None:
             steps = stiff.step_times(t_f, timestep)  # the gains' poses (track.feedback)
-            with_gains = stiff.time_constants(m0, obj.joint_states(x, steps)[0], kp=gains.kp,
-                                              kd=gains.kd).rk4_step  # fmt: skip
+            with_gains = stiff.time_constants(m0, obj.joint_states(x, steps)[0], kp=added[0],
+                                              kd=added[1]).rk4_step  # fmt: skip
             if timestep > with_gains:
                 track_step = stiff.stable_timestep(t_f, with_gains)
                 fb, gains = track.feedback(built, x, m0, track_step)
