@@ -724,6 +724,31 @@ def test_paper_grid_example_is_valid():
 
 
 @pytest.mark.slow
+def test_ctrl_c_between_a_rows_csv_line_and_its_recording_loses_neither(
+    slow_sweep, tmp_path, interruptible, monkeypatch
+):
+    """Ctrl-C delivered just after the second run's CSV line is written (not on a timer:
+    the signal is raised from inside that write): the run is in the CSV and in the
+    recording, and the sweep stops there."""
+    sweep_file, _ = slow_sweep
+    out = tmp_path / "results.csv"
+    write = sweeps.ResultsFile.write
+    calls = {"n": 0}
+
+    def write_then_ctrl_c(self, row):
+        write(self, row)
+        calls["n"] += 1
+        if calls["n"] == 2:
+            signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(sweeps.ResultsFile, "write", write_then_ctrl_c)
+    with pytest.raises(sweeps.SweepInterrupted) as info:
+        sweeps.run_sweep(sweeps.load_sweep(sweep_file), out, progress=False)
+    assert info.value.done == 2
+    assert len(recorded_runs(sweeps.companions(out)["recording"])) == 2
+    assert len(iteration_counts(out)) == 2
+
+
 def test_ctrl_c_in_process_raises_sweep_interrupted_after_the_finished_rows(
     slow_sweep, tmp_path, interruptible
 ):

@@ -39,6 +39,7 @@ on disk, and the recording is brought up to date first.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import signal
@@ -117,11 +118,24 @@ class _CtrlC:
 
     def __init__(self) -> None:
         self.pressed = False
+        self.deferred = False  # inside a row's writes (:meth:`held`): raise after them
         self._previous: Any = None
 
     def _handler(self, signum, frame) -> None:
         self.pressed = True
-        raise KeyboardInterrupt
+        if not self.deferred:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def held(self):
+        """Ctrl-C waits until the block ends (a row's CSV lines and its recording are
+        written together, or neither), then raises."""
+        self.deferred = True
+        try:
+            yield
+        finally:
+            self.deferred = False
+        self.check()
 
     def check(self) -> None:
         """Raise KeyboardInterrupt if Ctrl-C was pressed."""
@@ -317,20 +331,22 @@ def _run_locked(sweep: Sweep, path: Path, *, workers: int, scheduler: str | None
     def sink(row: dict[str, Any]) -> None:
         nonlocal ran, since, last_checkpoint
         history = row.get(HISTORY) or ()
-        # Iterations first: a run with a results row then always has its iterations.
-        iterations.write(row["run_id"], history)
-        results.write(row)
-        ran += 1
-        since += 1
-        bar.update(1)
-        if recorder is not None:
-            cols = [(h[0], h[1], h[2], h[-1]) for h in history]  # iteration, J, ‖pg‖, t
-            recorder.add(row["problem"], row["solver"], row["run_id"], row["status"],
-                         row.get("message"), cols)  # fmt: skip
-            if since >= CHECKPOINT_RUNS or time.monotonic() - last_checkpoint >= CHECKPOINT_S:
-                recorder.checkpoint()
-                since, last_checkpoint = 0, time.monotonic()
-        ctrl_c.check()
+        # A Ctrl-C between the CSV row and the recording's run lost that run from the
+        # recording (seen once in a loaded test run): it waits for the row's writes.
+        with ctrl_c.held():
+            # Iterations first: a run with a results row then always has its iterations.
+            iterations.write(row["run_id"], history)
+            results.write(row)
+            ran += 1
+            since += 1
+            bar.update(1)
+            if recorder is not None:
+                cols = [(h[0], h[1], h[2], h[-1]) for h in history]  # iteration, J, ‖pg‖, t
+                recorder.add(row["problem"], row["solver"], row["run_id"], row["status"],
+                             row.get("message"), cols)  # fmt: skip
+                if since >= CHECKPOINT_RUNS or time.monotonic() - last_checkpoint >= CHECKPOINT_S:
+                    recorder.checkpoint()
+                    since, last_checkpoint = 0, time.monotonic()
 
     interrupted = False
     try:
