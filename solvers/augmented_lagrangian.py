@@ -107,7 +107,8 @@ and modalgconst.f90, for the rules marked ALGENCAN):
   evaluations (of the constraints only) are not in the counts, nor its iterates in the
   history.
 * Acceleration (option ``accelerate``; None: on exactly for ``newton``, whose inner solves
-  use the exact Hessian): Newton's method on the KKT system of the guessed active set
+  use the exact Hessian): Newton's method on the KKT system by SQP steps, each step's QP
+  by an active set from the last one or an interior point
   (:mod:`lienewton.solvers.kkt_newton`; Birgin & Martínez 2008, ALGENCAN's acceleration),
   tried after an outer iteration k ≥ 2 whose V fell by τ, and, with ``warm_start=True``
   (x0 a solution of a nearby problem: :func:`lienewton.harness.refine.refine` sets it for

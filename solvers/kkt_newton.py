@@ -1,4 +1,4 @@
-"""Newton's method on the KKT system of a guessed active set: the augmented Lagrangian's
+"""Newton's method on the KKT system, by SQP steps: the augmented Lagrangian's
 acceleration (Birgin & Martínez, *Improving ultimate convergence of an augmented
 Lagrangian method*, Optim. Methods Softw. 23 (2008) 177–195; ALGENCAN's "acceleration
 process").
@@ -6,36 +6,47 @@ process").
 Near a solution the PHR outer loop (:mod:`lienewton.solvers.augmented_lagrangian`)
 converges only linearly in the multipliers: each outer iteration costs at least one new
 Hessian for a decade of violation (measured on the two-link with |u| ≤ 9.7 N·m: 9 outer
-iterations, 34 Hessians for 25 inner steps). Once the active set is guessed, the KKT
+iterations, 34 Hessians for 25 inner steps). Once the active set is nearly known, the KKT
 conditions of the problem with that set held as equalities are a square nonlinear system,
 
     ∇J(x) + J_A(x)ᵀ λ_A = 0,    c_A(x) = b_A                                    (KKT)
 
 and Newton's method on it converges quadratically from close enough, with the exact
 Hessian of the Lagrangian H = ∇²J + Σ λ_i ∇²c_i the objective gives in one pass
-(``lagrangian_hess``). Each step solves
+(``lagrangian_hess``).
+
+Each step is the SQP step of that system with the active set left to the step's quadratic
+program (:func:`sqp_step`):
+
+    min ½ dᵀ H d + ∇Jᵀ d   s.t.   lower ≤ c + Jc d ≤ upper,   box(x + d),
+
+first by the active-set method :func:`lienewton.solvers.equality_qp.hold_active` from
+the last step's set (at the start the sides the PHR estimate ψ makes active, μ̄ + ρ g > 0):
+wrong-signed sides leave, broken ones enter, each set an equality solve
 
     [ H_FF   J_AFᵀ ] [ dx_F ]     [ ∇J_F      ]
     [ J_AF   0     ] [ λ_A⁺ ]  = −[ c_A − b_A ]
 
-on the free variables F (those not held at a bound of the box by the gradient).
+on a maximal independent subset of the active rows (limits held at consecutive nodes are
+degenerate on a spline) and on the free variables F. Where that does not settle (a
+singular system of nearly dependent rows, or a cycle), the QP is solved by the interior
+point of :mod:`lienewton.solvers.qp`, which picks the set itself and ends on its vertex.
+Measured: the two-link with |u| ≤ 9.7 N·m at 51 control points (the Crocoddyl ladder's
+rung, 4 nodes per span), whose first attempt after outer 3 had 36 active rows, 29 of them
+independent at the rank test and a KKT matrix of condition 2.9e21: the old active-set
+step failed there and the run took 10 outer iterations and 47 Hessians; the interior
+point's vertex converges in 2 steps, 3 outer iterations and 24 Hessians.
 
-The guess and its corrections (choices the paper and B&M leave open, ours):
+The guess and its safeguards (choices the paper and B&M leave open, ours):
 
-* A, at the start: the equalities and the sides the PHR estimate ψ makes active
-  (μ̄ + ρ g > 0), i.e. ψ's own active set at x^k.
-* Before each step: a side violated by more than ``ctol`` enters A; the step is solved
-  on a maximal independent subset of A (:func:`independent_rows`: degenerate active sets
-  are common on splines); a side whose new multiplier has the wrong sign (λ < 0 on an
-  upper side, > 0 on a lower side) leaves A and the system is solved again (at most
-  :data:`MAX_DROPS` times), as an active-set method would for the step's quadratic
-  program.
 * Success is the AL's own KKT test (projected gradient of the Lagrangian ≤ tol, violation
   and complementarity ≤ ctol, with the signs right) *and* the second-order check below; a
   run of at most :data:`MAX_ITER` steps that does not pass, or whose KKT residual grows
-  :data:`GROWTH_LIMIT` steps in a row, or whose system is singular, is a failure and
-  changes nothing: the outer loop goes on from x^k with its own multipliers. So the
-  acceleration can cost evaluations but never changes what CONVERGED means.
+  :data:`GROWTH_LIMIT` steps in a row, or whose step's QP has no solution (infeasible,
+  or H not positive on its free directions: at a saddle or maximum of (KKT) there is no
+  minimising step), is a failure and changes nothing: the outer loop goes on from x^k
+  with its own multipliers. So the acceleration can cost evaluations but never changes
+  what CONVERGED means.
 * Second order: a KKT point of (KKT) can be a saddle or a maximum. Accepted only where
   Zᵀ H Z is positive definite on the null space Z of the equalities' and the strongly
   active sides' gradients on the free variables, the second-order sufficient condition
@@ -48,7 +59,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -68,20 +78,22 @@ from lienewton.solvers.constraints import (
     rmatvec,
     violation,
 )
+from lienewton.solvers.equality_qp import (  # noqa: F401  (kkt_step, DENSE_SIZE: re-exported)
+    DENSE_SIZE,
+    dense_kkt,
+    hold_active,
+    independent_rows,
+    kkt_step,
+)
 from lienewton.solvers.objective import Hessian, Objective
+from lienewton.solvers.qp import solve_qp
 
 MAX_ITER = 8
 # From a warm start more: the active set of a plan refined by knot insertion can take a
 # while to settle (measured: gymnasium's double pendulum at 256 spans from its 128-span
 # optimum, the KKT residual up and down for 10 steps, then quadratic, KKT after 15).
 START_MAX_ITER = 30
-# Times the wrong-signed sides are dropped and the system solved again within one step.
-MAX_DROPS = 10
 GROWTH_LIMIT = 2
-# Systems up to this size are solved dense (LAPACK), larger ones by scipy's SuperLU.
-DENSE_SIZE = 300
-# Relative pivot below which an active row counts as dependent (independent_rows).
-RANK_RTOL = 1e-9
 # The second-order check's exact test (inertia of the KKT matrix, dense LDLᵀ) up to this
 # size, and the relative size of a pivot counted as zero there.
 INERTIA_SIZE = 4000
@@ -175,81 +187,6 @@ def _finite(ev: Evaluation) -> bool:
                 and np.isfinite(Hd).all())  # fmt: skip
 
 
-def _sparse_hessian(H: Hessian) -> scipy.sparse.csc_array:
-    if isinstance(H, BandedHessian):
-        n, b = H.n, H.bandwidth
-        lower = scipy.sparse.dia_array((H.ab, -np.arange(b + 1)), shape=(n, n))
-        strict = scipy.sparse.dia_array((H.ab[1:], -np.arange(1, b + 1)), shape=(n, n))
-        return scipy.sparse.csc_array(lower + strict.T)
-    return scipy.sparse.csc_array(np.asarray(H))
-
-
-def _dense_kkt(H: Hessian, JAF: scipy.sparse.csr_array, idx: np.ndarray) -> np.ndarray:
-    """[H_FF J_AFᵀ; J_AF 0] dense, shape (n_F + a, n_F + a), F = ``idx``."""
-    nf, a = idx.size, JAF.shape[0]
-    Hd = H.to_dense() if isinstance(H, BandedHessian) else np.asarray(H)
-    K = np.zeros((nf + a, nf + a))
-    K[:nf, :nf] = Hd[np.ix_(idx, idx)]
-    Jd = JAF.toarray()
-    K[nf:, :nf] = Jd
-    K[:nf, nf:] = Jd.T
-    return K
-
-
-def kkt_step(H: Hessian, g: np.ndarray, JA: scipy.sparse.csr_array, rA: np.ndarray,
-             free: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
-    """(dx (N,), λ_A (a,)) of the module docstring's system, dx = 0 off ``free``; None if
-    the system is singular or its solution not finite."""
-    n, a = g.size, rA.size
-    idx = np.flatnonzero(free)
-    nf = idx.size
-    rhs = -np.concatenate([g[idx], rA])
-    JAF = JA[:, idx]
-    try:
-        if nf + a <= DENSE_SIZE:
-            K = _dense_kkt(H, JAF, idx)
-            with warnings.catch_warnings():
-                # an ill-conditioned system is a singular one here: the step fails
-                warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
-                sol = scipy.linalg.solve(K, rhs, assume_a="sym", check_finite=False)
-        else:
-            HF = _sparse_hessian(H)[idx][:, idx]
-            K = scipy.sparse.bmat([[HF, JAF.T], [JAF, None]], format="csc")
-            sol = scipy.sparse.linalg.splu(K).solve(rhs)
-    except (np.linalg.LinAlgError, scipy.linalg.LinAlgWarning, RuntimeError, ValueError):
-        return None
-    if not np.isfinite(sol).all():
-        return None
-    dx = np.zeros(n)
-    dx[idx] = sol[:nf]
-    return dx, sol[nf:]
-
-
-def independent_rows(Jc: scipy.sparse.csr_array, rows: np.ndarray, free: np.ndarray
-                     ) -> np.ndarray:  # fmt: skip
-    """The rows of a maximal linearly independent subset of ``rows`` of Jc on the free
-    columns (QR with column pivoting of the row-normalised J_AFᵀ, rank at
-    :data:`RANK_RTOL` of the largest pivot), in ascending order.
-
-    A limit held at consecutive nodes can have more active rows than the spline has
-    directions there (the cart-pole's force limit at 10 nodes per span against 2 control
-    points per joint); the KKT matrix of all of them is singular, while that of an
-    independent subset is not, and at a solution the others hold with it to first order
-    (the final test checks every row)."""
-    if rows.size == 0:
-        return rows
-    J = Jc[rows][:, np.flatnonzero(free)].toarray()
-    norms = np.linalg.norm(J, axis=1)
-    keep = norms > 0
-    rows, J = rows[keep], J[keep] / norms[keep, None]
-    if rows.size == 0:
-        return rows
-    _, R, piv = scipy.linalg.qr(J.T, mode="economic", pivoting=True, check_finite=False)
-    diag = np.abs(np.diag(R))
-    rank = int(np.sum(diag > RANK_RTOL * diag[0]))
-    return np.sort(rows[piv[:rank]])
-
-
 def kkt_measures(box: Box, sides: RowSides, x, g, c, Jc, lam) -> tuple[float, float, float, bool]:
     """(stationarity, violation, complementarity, signs right) at x with λ."""
     stat = float(np.linalg.norm(box.projected_gradient(x, g + rmatvec(Jc, lam))))
@@ -329,7 +266,47 @@ def second_order_ok(
     nf, a = idx.size, rows.size
     if nf + a > INERTIA_SIZE:
         return False
-    return _inertia(_dense_kkt(H, Jc[rows][:, idx], idx)) == (nf, a, 0)
+    return _inertia(dense_kkt(H, Jc[rows][:, idx], idx)) == (nf, a, 0)
+
+
+def sqp_step(H: Hessian, g: np.ndarray, Jc: scipy.sparse.csr_array, c: np.ndarray,
+             sides: RowSides, box: Box, x: np.ndarray, bandwidth: int | None, ctol: float,
+             up: np.ndarray, lo: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str] | None:  # fmt: skip
+    """One SQP step: (dx (N,), λ (m,), active upper sides, active lower sides (m,) bool
+    each, how it was found), or None if the step's QP has no solution.
+
+    The QP min ½dᵀHd + ∇Jᵀd s.t. lower ≤ c + Jc d ≤ upper, box(x + d), first by the
+    active-set method :func:`~lienewton.solvers.equality_qp.hold_active` from the guess
+    ``up``/``lo`` (the last step's, or the augmented Lagrangian's): near a solution the set
+    rarely changes, and that is one or two equality solves. Where it does not settle (a
+    singular system of nearly dependent rows, or too many changes) by
+    :func:`lienewton.solvers.qp.solve_qp`, the interior point, which ends on its own active
+    set held (the vertex, not its approach to it, whose J would sit above by about ctol
+    times the multipliers) wherever that set settles; its complementarity to 0.1 ctol."""
+    lower, upper = sides.lower - c, sides.upper - c
+    guess = np.where(up, 1.0, np.where(lo, -1.0, 0.0))
+    held = hold_active(H, g, Jc, lower, upper, box.lower - x, box.upper - x, np.zeros(x.size),
+                       guess, np.zeros(x.size), ctol)  # fmt: skip
+    if held is not None:
+        d, lam, _, ra, _ = held
+        return d, lam, sides.up & (ra > 0), sides.lo & (ra < 0), "the active set held"
+    q = solve_qp(H, g, Jc, lower, upper, box.lower - x, box.upper - x, bandwidth=bandwidth,
+                 ctol=0.1 * ctol)  # fmt: skip
+    if not q.converged:
+        return None
+    return q.d, _signed(q.multipliers, c + Jc @ q.d, sides), sides.up & (q.row_active > 0), \
+        sides.lo & (q.row_active < 0), q.note  # fmt: skip
+
+
+def _signed(lam: np.ndarray, c: np.ndarray, sides: RowSides) -> np.ndarray:
+    """The QP's multipliers with any of the wrong sign for the side its row is nearer
+    (kkt_measures' test) set to 0: an interior point's off its active set are its
+    barrier's, ~μ/slack, of either sign on a row far from both sides."""
+    near_up = np.abs(c - sides.upper0) <= np.abs(c - sides.lower0)
+    wrong = ~sides.eq & (((lam < 0) & sides.up & (near_up | ~sides.lo))
+                         | ((lam > 0) & sides.lo & (~near_up | ~sides.up)))  # fmt: skip
+    return np.where(wrong, 0.0, lam)
 
 
 def accelerate(
@@ -415,38 +392,16 @@ def accelerate(
             break
         if it == max_iter:
             break
-        # The active set: wrong-signed sides leave, violated sides enter.
-        up &= ~(lam < 0)
-        lo &= ~(lam > 0)
-        v_up = sides.up & (c > sides.upper0 + ctol)
-        v_lo = sides.lo & (c < sides.lower0 - ctol)
-        up |= v_up
-        lo = (lo | v_lo) & ~up
-        solved = None
-        b_all = np.where(lo, sides.lower0, sides.upper0)
-        # a subset of an independent set stays independent: one QR per step
-        rows = independent_rows(Jc, np.flatnonzero(sides.eq | up | lo), free)
-        for _ in range(MAX_DROPS + 1):
-            solved = kkt_step(H, g, Jc[rows], c[rows] - b_all[rows], free)
-            factorizations += 1
-            if solved is None:
-                break
-            # A side whose new multiplier has the wrong sign leaves A before the step.
-            bad = (up[rows] & (solved[1] < 0)) | (lo[rows] & (solved[1] > 0))
-            if not bad.any():
-                break
-            up[rows[bad]] = lo[rows[bad]] = False
-            rows = rows[~bad]
-            solved = None
-        if solved is None:
-            note = "a singular KKT system, or wrong-signed multipliers after dropping sides"
+        # The step's QP picks the active set (sqp_step), from the last one
+        taken = sqp_step(H, g, Jc, c, sides, box, x, problem.bandwidth, ctol, up, lo)
+        factorizations += 1
+        if taken is None:
+            note = "the step's quadratic program has no solution"
             break
-        dx, lam_A = solved
+        dx, lam, up, lo, _ = taken
         x_new = box.project(x + dx)
         dx = x_new - x
         x = x_new
-        lam = np.zeros(sides.m)
-        lam[rows] = lam_A
     if ev is None:  # the budget was spent before the first evaluation: nothing changes
         nan = np.full(x.shape, math.nan)
         return Accelerated(False, x, math.nan, nan, np.full(sides.m, math.nan),

@@ -346,24 +346,26 @@ def _accelerate_from(problem, x, lam, rho=10.0, **options):
 @settings(max_examples=25, deadline=None)
 @given(ellipsoids(), st.integers(0, 2**32 - 1))
 def test_the_acceleration_refuses_the_saddles_and_maxima_it_converges_to(axes, seed):
-    """Started 1e-4 away from each KKT point ±a_k e_k (x and λ), Newton's method on the
-    KKT system converges to that point (quadratically: it is a regular KKT point); the
-    acceleration succeeds there only at the minima."""
+    """Started 1e-4 away from each KKT point ±a_k e_k (x and λ): at the minimum the SQP
+    steps converge to it and the acceleration succeeds; at a saddle or maximum the reduced
+    Hessian there is indefinite, so the step's QP has no minimiser (it is unbounded on the
+    tangent plane), and the acceleration fails without claiming anything."""
     rng = np.random.default_rng(seed)
     longest = int(np.argmax(axes))
     for k in range(axes.size):
         kkt_x = rng.choice([-1.0, 1.0]) * axes[k] * np.eye(axes.size)[k]
         x = kkt_x + 1e-4 * axes.min() * rng.uniform(-1, 1, axes.size)
         problem = Ellipsoid(axes, x)
-        acc = _accelerate_from(problem, x, np.array([axes[k] ** 2 * (1 + 1e-4)]))
-        # the KKT test passed (to tol, ctol) at that point, not another (≥ 0.3 away)
-        assert acc.stationarity <= 1e-8 and acc.violation <= 1e-6
-        np.testing.assert_allclose(acc.x, kkt_x, rtol=0, atol=1e-3 * axes.min())
+        lam = np.array([axes[k] ** 2 * (1 + 1e-4)])
+        acc = _accelerate_from(problem, x, lam)
         assert acc.success is (k == longest), acc.note
-        if k != longest:
-            assert acc.note == "a KKT point that fails the second-order check"
-            assert np.linalg.eigvalsh(reduced_hessian(problem, acc.x, acc.multipliers,
-                                                      [True])).min() < 0  # fmt: skip
+        if k == longest:  # the KKT test passed (to tol, ctol) at that point
+            assert acc.stationarity <= 1e-8 and acc.violation <= 1e-6
+            np.testing.assert_allclose(acc.x, kkt_x, rtol=0, atol=1e-3 * axes.min())
+        else:
+            assert np.linalg.eigvalsh(reduced_hessian(problem, kkt_x, lam, [True])).min() < 0
+            assert acc.note in ("the step's quadratic program has no solution",
+                                "a KKT point that fails the second-order check"), acc.note
 
 
 @settings(max_examples=25, deadline=None)
@@ -753,3 +755,29 @@ def test_the_budget_running_out_as_an_acceleration_begins_ends_the_run_budget_ex
     assert late[0] == 1e9, "no acceleration was tried"
     assert r.status == Status.BUDGET_EXHAUSTED, r.message
     assert np.all(np.isfinite(r.x)) and np.isfinite(r.fun)
+
+
+def test_a_degenerate_active_set_is_accelerated_by_the_steps_qp():
+    """The Crocoddyl ladder's rung (the two-link with |u| ≤ 9.7 N·m at 51 control points
+    and 4 nodes per span): the first attempt's 36 active rows are nearly dependent (29 pass
+    the rank test; their KKT matrix is singular to rounding), which ended every attempt of
+    the active-set step; the step's interior-point QP finds the vertex. Relations: the same
+    J as IPOPT on our derivatives, and fewer Hessians than the plain PHR loop."""
+    from lienewton.harness.bench import limits_rows, peer_cases
+
+    pytest.importorskip("cyipopt")
+    nodes = peer_cases.LADDER_NODES
+    obj9 = limits_rows._ladder_objective(9, nodes)
+    obj, x0 = limits_rows._inserted(obj9, obj9.x0, 51, nodes)
+    tol = limits_rows.LADDER_TOL
+    log = io.StringIO()
+    fast = solvers.minimize(obj, "newton", x0=x0, tol=tol, output=log)
+    plain = solvers.minimize(obj, "newton", x0=x0, tol=tol, accelerate=False)
+    ref = solvers.minimize(obj, "ipopt", x0=x0, tol=1e-8)
+    assert fast.success and plain.success and ref.success
+    # the first attempt succeeds (the active-set step alone failed twice, at outers 3 and 7)
+    attempts = [line for line in log.getvalue().splitlines() if "acceleration after" in line]
+    assert len(attempts) == 1 and "KKT after" in attempts[0], attempts
+    assert "KKT by Newton's method" in fast.detail
+    assert fast.fun == pytest.approx(ref.fun, rel=1e-8)
+    assert fast.nhev < plain.nhev

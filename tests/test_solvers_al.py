@@ -627,10 +627,12 @@ def test_budget_is_shared_by_the_outer_iterations(monkeypatch):
             return inner.hess(x)
 
     monkeypatch.setattr(solvers.tracker.time, "perf_counter", lambda: clock["now"])
-    plain = solvers.minimize(HS71(), "newton", tol=1e-12)
+    # without the acceleration, which ends HS71 after outer 1: the budget across subproblems
+    plain = solvers.minimize(HS71(), "newton", tol=1e-12, accelerate=False)
     end_1 = [r for r in plain.history if r.outer == 1][-1]
     budget = end_1.nfev + end_1.ngev + end_1.nhev + 3.5  # a few evaluations into outer 2
-    result = solvers.minimize(Slow(inner, inner.constraints), "newton", tol=1e-12, max_time=budget)
+    result = solvers.minimize(Slow(inner, inner.constraints), "newton", tol=1e-12, max_time=budget,
+                              accelerate=False)  # fmt: skip
     assert result.status is Status.BUDGET_EXHAUSTED and not result.success
     assert budget <= result.wall_time <= budget + 1.0, (budget, result.wall_time)
     assert result.outer_iterations == 2
@@ -652,7 +654,8 @@ def test_options_for_the_augmented_lagrangian():
     assert fixed.success and fixed.fun == pytest.approx(HS71.F_STAR, abs=1e-6)
     loose = solvers.minimize(HS71(), "newton", tol=1e-8, options={"ctol": 1e-3})
     assert loose.constraint_violation <= 1e-3
-    capped = solvers.minimize(HS71(), "newton", tol=1e-8, max_outer=1)
+    # (without the acceleration, which converges after outer 1)
+    capped = solvers.minimize(HS71(), "newton", tol=1e-8, max_outer=1, accelerate=False)
     assert capped.status is Status.MAX_ITER and capped.outer_iterations == 1
     assert "max_outer" in capped.message
     # warm start from the multipliers of a solution: few outer iterations
