@@ -246,6 +246,9 @@ def _max_step(v: np.ndarray, dv: np.ndarray, tau: float) -> float:
     return float(min(1.0, tau * np.min(-v[neg] / dv[neg])))
 
 
+# a diverging iterate (an infeasible or unbounded QP) overflows before the test that ends
+# the run: its floating-point warnings are that test's business
+@np.errstate(over="ignore", divide="ignore", invalid="ignore")
 def solve_qp(
     H,
     g: np.ndarray,
@@ -274,28 +277,6 @@ def solve_qp(
         ctol: Complementarity: every side's min(slack, multiplier) at most this.
         max_iter: Most iterations.
     """
-    # a diverging iterate (an infeasible or unbounded QP) overflows before the test that
-    # ends the run: its floating-point warnings are that test's business
-    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-        return _solve_qp(H, g, A, lo, hi, d_lo, d_hi, bandwidth=bandwidth, tol=tol, ctol=ctol,
-                         max_iter=max_iter)
-
-
-def _solve_qp(
-    H,
-    g: np.ndarray,
-    A: scipy.sparse.csr_array,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    d_lo: np.ndarray | None = None,
-    d_hi: np.ndarray | None = None,
-    *,
-    bandwidth: int | None = None,
-    tol: float = TOL,
-    ctol: float = CTOL,
-    max_iter: int = MAX_ITER,
-) -> QPResult:
-    """:func:`solve_qp` itself."""
     g = np.asarray(g, dtype=float)
     n, m = g.size, A.shape[0]
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
