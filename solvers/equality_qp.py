@@ -25,10 +25,15 @@ from lienewton.solvers.banded import BandedHessian
 from lienewton.solvers.constraints import rmatvec
 from lienewton.solvers.objective import Hessian
 
+Matrix = scipy.sparse.csr_array | np.ndarray  # the rows' Jacobian, sparse or (small) dense
+
 # Systems up to this size are solved dense (LAPACK), larger ones by scipy's SuperLU.
 DENSE_SIZE = 300
 # Relative pivot below which an active row counts as dependent (independent_rows).
 RANK_RTOL = 1e-9
+# Below this many entries hold_active works on A as a dense array: scipy.sparse's row
+# selection and constructors were most of its time on the two-link (120 rows, 10 unknowns).
+DENSE_ENTRIES = 40_000
 # hold_active's changes of the active set (sides leave or enter at each); beyond, or on a
 # set seen before, it gives up (measured on the two-link after outer 1: a cycle of 20).
 ACTIVE_SET_ITER = 8
@@ -43,19 +48,19 @@ def sparse_hessian(H: Hessian) -> scipy.sparse.csc_array:
     return scipy.sparse.csc_array(np.asarray(H))
 
 
-def dense_kkt(H: Hessian, JAF: scipy.sparse.csr_array, idx: np.ndarray) -> np.ndarray:
+def dense_kkt(H: Hessian, JAF: Matrix, idx: np.ndarray) -> np.ndarray:
     """[H_FF J_AFᵀ; J_AF 0] dense, shape (n_F + a, n_F + a), F = ``idx``."""
     nf, a = idx.size, JAF.shape[0]
     Hd = H.to_dense() if isinstance(H, BandedHessian) else np.asarray(H)
     K = np.zeros((nf + a, nf + a))
     K[:nf, :nf] = Hd[np.ix_(idx, idx)]
-    Jd = JAF.toarray()
+    Jd = JAF.toarray() if scipy.sparse.issparse(JAF) else np.asarray(JAF)
     K[nf:, :nf] = Jd
     K[:nf, nf:] = Jd.T
     return K
 
 
-def kkt_step(H: Hessian, g: np.ndarray, JA: scipy.sparse.csr_array, rA: np.ndarray,
+def kkt_step(H: Hessian, g: np.ndarray, JA: Matrix, rA: np.ndarray,
              free: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
     """(dx (N,), λ_A (a,)) of the module docstring's system (r_A = ``rA``), dx = 0 off
     ``free``; None if the system is singular or its solution not finite."""
@@ -64,6 +69,8 @@ def kkt_step(H: Hessian, g: np.ndarray, JA: scipy.sparse.csr_array, rA: np.ndarr
     nf = idx.size
     rhs = -np.concatenate([g[idx], rA])
     JAF = JA[:, idx]
+    if not scipy.sparse.issparse(JAF) and nf + a > DENSE_SIZE:
+        JAF = scipy.sparse.csr_array(JAF)
     try:
         if nf + a <= DENSE_SIZE:
             K = dense_kkt(H, JAF, idx)
@@ -84,7 +91,7 @@ def kkt_step(H: Hessian, g: np.ndarray, JA: scipy.sparse.csr_array, rA: np.ndarr
     return dx, sol[nf:]
 
 
-def independent_rows(Jc: scipy.sparse.csr_array, rows: np.ndarray, free: np.ndarray
+def independent_rows(Jc: Matrix, rows: np.ndarray, free: np.ndarray
                      ) -> np.ndarray:  # fmt: skip
     """The rows of a maximal linearly independent subset of ``rows`` of Jc on the free
     columns (QR with column pivoting of the row-normalised J_AFᵀ, rank at
@@ -97,7 +104,8 @@ def independent_rows(Jc: scipy.sparse.csr_array, rows: np.ndarray, free: np.ndar
     (the final test checks every row)."""
     if rows.size == 0:
         return rows
-    J = Jc[rows][:, np.flatnonzero(free)].toarray()
+    J = Jc[rows][:, np.flatnonzero(free)]
+    J = J.toarray() if scipy.sparse.issparse(J) else np.asarray(J)
     norms = np.linalg.norm(J, axis=1)
     keep = norms > 0
     rows, J = rows[keep], J[keep] / norms[keep, None]
@@ -111,7 +119,7 @@ def independent_rows(Jc: scipy.sparse.csr_array, rows: np.ndarray, free: np.ndar
 
 
 
-def hold_active(H: Hessian, g: np.ndarray, A: scipy.sparse.csr_array, lo: np.ndarray,
+def hold_active(H: Hessian, g: np.ndarray, A: Matrix, lo: np.ndarray,
                 hi: np.ndarray, d_lo: np.ndarray, d_hi: np.ndarray, d0: np.ndarray,
                 row_active: np.ndarray, box_active: np.ndarray, tol: float
                 ) -> tuple[np.ndarray, ...] | None:  # fmt: skip
@@ -128,6 +136,9 @@ def hold_active(H: Hessian, g: np.ndarray, A: scipy.sparse.csr_array, lo: np.nda
     singular or the set does not settle.
     """
     eq = lo == hi
+    if A.shape[0] * A.shape[1] <= DENSE_ENTRIES:
+        A = A.toarray()
+        H = H.to_dense() if isinstance(H, BandedHessian) else np.asarray(H)
     ra, ba = row_active.copy(), box_active.copy()
     seen: set[bytes] = set()
     for _ in range(ACTIVE_SET_ITER + 1):
@@ -148,7 +159,8 @@ def hold_active(H: Hessian, g: np.ndarray, A: scipy.sparse.csr_array, lo: np.nda
         lam = np.zeros(A.shape[0])
         lam[rows] = lam_A
         Hd = H.matvec(d) if isinstance(H, BandedHessian) else np.asarray(H) @ d
-        w = np.where(fixed, -(Hd + g + rmatvec(A, lam)), 0.0)
+        Atl = A.T @ lam if isinstance(A, np.ndarray) else rmatvec(A, lam)
+        w = np.where(fixed, -(Hd + g + Atl), 0.0)
         bad_rows = ~eq & (((ra > 0) & (lam < 0)) | ((ra < 0) & (lam > 0)))
         bad_box = ((ba > 0) & (w < 0)) | ((ba < 0) & (w > 0))
         if bad_rows.any() or bad_box.any():
