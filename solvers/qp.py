@@ -140,20 +140,23 @@ class _Sides:
         a, b, c, _ = self.sizes
         return v[:a], v[a : a + b], v[a + b : a + b + c], v[a + b + c :]
 
-    def row_sum(self, v: np.ndarray, m: int) -> np.ndarray:
-        """Σ_k σ_k v_k over each row's two sides, shape (m,) (lower +, upper −)."""
-        vl, vu, _, _ = self.split(v)
-        out = np.zeros(m)
-        np.add.at(out, self.rl, vl)
-        np.add.at(out, self.ru, -vu)
+    def _scatter(self, v: np.ndarray, size: int, rows: bool, sign: float) -> np.ndarray:
+        """Σ over each row's (``rows``) or variable's sides of v_k, the upper side's times
+        ``sign``, shape (size,)."""
+        vl, vu, wl, wu = self.split(v)
+        lo_idx, hi_idx, a, b = (self.rl, self.ru, vl, vu) if rows else (self.bl, self.bu, wl, wu)
+        out = np.zeros(size)
+        np.add.at(out, lo_idx, a)
+        np.add.at(out, hi_idx, sign * b)
         return out
 
+    def row_sum(self, v: np.ndarray, m: int) -> np.ndarray:
+        """Σ_k σ_k v_k over each row's two sides, shape (m,) (lower +, upper −)."""
+        return self._scatter(v, m, True, -1.0)
+
     def box_sum(self, v: np.ndarray, n: int) -> np.ndarray:
-        _, _, wl, wu = self.split(v)
-        out = np.zeros(n)
-        np.add.at(out, self.bl, wl)
-        np.add.at(out, self.bu, -wu)
-        return out
+        """The same over each variable's box sides, shape (n,)."""
+        return self._scatter(v, n, False, -1.0)
 
     def active(self, t: np.ndarray, z: np.ndarray, m: int, n: int):
         """(row_active (m,), box_active (n,)) of :class:`QPResult`."""
@@ -162,18 +165,11 @@ class _Sides:
 
     def row_weight(self, v: np.ndarray, m: int) -> np.ndarray:
         """Σ_k v_k over each row's sides (σ² = 1), shape (m,)."""
-        vl, vu, _, _ = self.split(v)
-        out = np.zeros(m)
-        np.add.at(out, self.rl, vl)
-        np.add.at(out, self.ru, vu)
-        return out
+        return self._scatter(v, m, True, 1.0)
 
     def box_weight(self, v: np.ndarray, n: int) -> np.ndarray:
-        _, _, wl, wu = self.split(v)
-        out = np.zeros(n)
-        np.add.at(out, self.bl, wl)
-        np.add.at(out, self.bu, wu)
-        return out
+        """The same over each variable's box sides, shape (n,)."""
+        return self._scatter(v, n, False, 1.0)
 
 
 def _sides(lo, hi, d_lo, d_hi) -> tuple[_Sides, np.ndarray]:
