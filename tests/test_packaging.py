@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from lienewton import models
+from lienewton.models import bundled  # the submodule itself: lienewton.models loads lazily
 from lienewton.models.errors import ModelError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,7 +113,7 @@ def test_bundled_path_unknown_name_lists_available(monkeypatch, tmp_path):
     for name in ("two_link.xml", "five_bar.xml"):
         (tmp_path / name).write_text("<mujoco/>\n")
     (tmp_path / "problem.toml").write_text("")
-    monkeypatch.setattr(models.bundled, "bundled_dir", lambda: tmp_path)
+    monkeypatch.setattr(bundled, "bundled_dir", lambda: tmp_path)
     with pytest.raises(ModelError, match=r"available: five_bar, two_link$") as info:
         models.bundled_path("no_such_robot")
     assert "'no_such_robot'" in str(info.value)
@@ -121,14 +122,14 @@ def test_bundled_path_unknown_name_lists_available(monkeypatch, tmp_path):
 
 def test_bundled_path_with_and_without_extension(monkeypatch, tmp_path):
     (tmp_path / "two_link.xml").write_text("<mujoco/>\n")
-    monkeypatch.setattr(models.bundled, "bundled_dir", lambda: tmp_path)
+    monkeypatch.setattr(bundled, "bundled_dir", lambda: tmp_path)
     assert models.bundled_path("two_link") == tmp_path / "two_link.xml"
     assert models.bundled_path("two_link.xml") == tmp_path / "two_link.xml"
 
 
 def test_bundled_path_on_installed_package():
     """Against the real package directory: every listed model resolves, others do not."""
-    pkg_dir = models.bundled.bundled_dir()
+    pkg_dir = bundled.bundled_dir()
     assert (pkg_dir / "__init__.py").is_file()
     assert (pkg_dir / "bundled.py").is_file()
     names = models.bundled_names()
