@@ -197,12 +197,16 @@ def kkt_measures(box: Box, sides: RowSides, x, g, c, Jc, lam) -> tuple[float, fl
         np.max(np.abs(np.minimum(np.maximum(lam, 0.0), slack_up)), initial=0.0, where=sides.up),
         np.max(np.abs(np.minimum(np.maximum(-lam, 0.0), slack_lo)), initial=0.0, where=sides.lo),
     ))  # fmt: skip
-    # λ on a row that is only an upper side must be ≥ 0, only a lower side ≤ 0; a two-sided
-    # row takes the sign of the side it is nearer.
+    return stat, viol, comp, not bool(wrong_signs(lam, c, sides).any())
+
+
+def wrong_signs(lam: np.ndarray, c: np.ndarray, sides: RowSides) -> np.ndarray:
+    """(m,) bool: the rows whose λ has the wrong sign. λ on a row that is only an upper side
+    must be ≥ 0, only a lower side ≤ 0; a two-sided row takes the sign of the side it is
+    nearer; an equality any."""
     near_up = np.abs(c - sides.upper0) <= np.abs(c - sides.lower0)
-    wrong = ~sides.eq & (((lam < 0) & sides.up & (near_up | ~sides.lo))
-                         | ((lam > 0) & sides.lo & (~near_up | ~sides.up)))  # fmt: skip
-    return stat, viol, comp, not bool(wrong.any())
+    return ~sides.eq & (((lam < 0) & sides.up & (near_up | ~sides.lo))
+                        | ((lam > 0) & sides.lo & (~near_up | ~sides.up)))  # fmt: skip
 
 
 def _inertia(K: np.ndarray) -> tuple[int, int, int]:
@@ -301,12 +305,9 @@ def sqp_step(H: Hessian, g: np.ndarray, Jc: scipy.sparse.csr_array, c: np.ndarra
 
 def _signed(lam: np.ndarray, c: np.ndarray, sides: RowSides) -> np.ndarray:
     """The QP's multipliers with any of the wrong sign for the side its row is nearer
-    (kkt_measures' test) set to 0: an interior point's off its active set are its
-    barrier's, ~μ/slack, of either sign on a row far from both sides."""
-    near_up = np.abs(c - sides.upper0) <= np.abs(c - sides.lower0)
-    wrong = ~sides.eq & (((lam < 0) & sides.up & (near_up | ~sides.lo))
-                         | ((lam > 0) & sides.lo & (~near_up | ~sides.up)))  # fmt: skip
-    return np.where(wrong, 0.0, lam)
+    (:func:`wrong_signs`, kkt_measures' test) set to 0: an interior point's off its
+    active set are its barrier's, ~μ/slack, of either sign on a row far from both sides."""
+    return np.where(wrong_signs(lam, c, sides), 0.0, lam)
 
 
 def accelerate(
