@@ -292,8 +292,7 @@ class TrajectoryConstraints:
         except LoopClosureError as e:
             obj.infeasible = str(e)
             return np.inf, np.full(self.m, np.nan)
-        u = o[:, : self.layout.nu]
-        return float(obj.quad.w @ obj.cost.value(u)) + obj.terminal_penalty(x)[0], c
+        return obj.cost_of(o[:, : self.layout.nu], x), c
 
     def _values(self, C, cost_outputs=None) -> np.ndarray:
         """c (m,) at control points C; ``cost_outputs`` the outputs at the cost's nodes, if

@@ -400,6 +400,11 @@ class TrajectoryObjective:
         except LoopClosureError as e:
             self.infeasible = str(e)
             return np.inf
+        return self.cost_of(u, x)
+
+    def cost_of(self, u, x) -> float:
+        """J from the stage outputs u (Ns, nu) at the cost's nodes: the quadrature of the
+        cost's integrand plus the terminal penalty at x."""
         return float(self.quad.w @ self.cost.value(u)) + self.terminal_penalty(x)[0]
 
     def terminal_penalty(self, x):
