@@ -117,8 +117,6 @@ def independent_rows(Jc: Matrix, rows: np.ndarray, free: np.ndarray
     return np.sort(rows[piv[:rank]])
 
 
-
-
 def hold_active(H: Hessian, g: np.ndarray, A: Matrix, lo: np.ndarray,
                 hi: np.ndarray, d_lo: np.ndarray, d_hi: np.ndarray, d0: np.ndarray,
                 row_active: np.ndarray, box_active: np.ndarray, tol: float
@@ -131,8 +129,8 @@ def hold_active(H: Hessian, g: np.ndarray, A: Matrix, lo: np.ndarray,
     held) start from the guess; then, as a primal active-set method would, a side whose
     multiplier has the wrong sign leaves, and else every side the solution breaks (by more
     than ``tol``) enters, at most :data:`ACTIVE_SET_ITER` times and never back to a set
-    already tried. Multipliers: positive
-    on an active upper side, the augmented Lagrangian's convention. None if a system is
+    already tried. Multipliers: positive on an active upper side, the augmented
+    Lagrangian's convention. None if a system is
     singular or the set does not settle.
     """
     eq = lo == hi
@@ -150,7 +148,7 @@ def hold_active(H: Hessian, g: np.ndarray, A: Matrix, lo: np.ndarray,
         d_base = np.where(ba > 0, d_hi, np.where(ba < 0, d_lo, d0))
         target = np.where(ra < 0, lo, hi)
         rows = independent_rows(A, np.flatnonzero(eq | (ra != 0)), ~fixed)
-        Hv = H.matvec(d_base) if isinstance(H, BandedHessian) else np.asarray(H) @ d_base
+        Hv = H @ d_base  # BandedHessian or ndarray
         solved = kkt_step(H, Hv + g, A[rows], A[rows] @ d_base - target[rows], ~fixed)
         if solved is None:
             return None
@@ -158,7 +156,7 @@ def hold_active(H: Hessian, g: np.ndarray, A: Matrix, lo: np.ndarray,
         d = d_base + step
         lam = np.zeros(A.shape[0])
         lam[rows] = lam_A
-        Hd = H.matvec(d) if isinstance(H, BandedHessian) else np.asarray(H) @ d
+        Hd = H @ d
         Atl = A.T @ lam if isinstance(A, np.ndarray) else rmatvec(A, lam)
         w = np.where(fixed, -(Hd + g + Atl), 0.0)
         bad_rows = ~eq & (((ra > 0) & (lam < 0)) | ((ra < 0) & (lam > 0)))

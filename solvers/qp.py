@@ -98,7 +98,9 @@ class QPResult:
             positive on an active upper side (the augmented Lagrangian's convention), negative
             on a lower side, any sign on an equality.
         box: The box's multipliers, shape (N,), the same convention.
-        converged: True if the KKT residuals and the complementarity are within ``tol``.
+        converged: True if the KKT residuals are within ``tol`` (or, where they stopped
+            falling, :data:`ACCEPTABLE`) and every side's min(t, z) within ``ctol``, with M
+            factorised unshifted at that active set; or the active set held exactly.
         iterations: Interior-point iterations made.
         shift: The largest multiple of I added to M (0: every step was exact Newton).
         note: Why it stopped.
@@ -313,14 +315,14 @@ def solve_qp(
         with the same sides active (a shift at the very end, where z/t ~ 1e16 rounds M,
         is numerical, not a sign of H's curvature)."""
         return unshifted is not None and bool(np.array_equal(unshifted, t < z))
+
     note = f"no solution within {max_iter} iterations"
 
     def residuals(d, y, z, Ad):
         lam = np.zeros(m)
         lam[eq] = y
         lam -= sides.row_sum(z, m)  # −Σ σ_k z_k a_k, by row
-        Hv = Hd.matvec(d) if banded else Hd @ d
-        rd = Hv + g + rmatvec(A, lam) - sides.box_sum(z, n)
+        rd = Hd @ d + g + rmatvec(A, lam) - sides.box_sum(z, n)
         rE = (AE @ d - bE) if eq.size else np.zeros(0)
         return rd, rE, lam
 
@@ -375,8 +377,8 @@ def solve_qp(
         w = z / t
         D = sides.row_weight(w, m)
         Dbox = sides.box_weight(w, n)
-        factor = None
         D[eq] = 0.0
+        factor = None
         # H + Aᵀ D A once per iteration; the equalities' ρ A_EᵀA_E and the shift per attempt
         if banded:
             base = add_hessians([Hd, banded_gram(A, D, bandwidth, pattern)], n, bandwidth).ab
@@ -421,7 +423,6 @@ def solve_qp(
             dz = (-rc - z * dt) / t
             return dd, dy, dt, dz, Add
 
-
         # predictor (affine scaling), then Mehrotra's corrector with σ = (μ_aff/μ)³
         dd, dy, dt, dz, Add = solve(t * z, rd, rE, rk)
         if K:
@@ -439,7 +440,7 @@ def solve_qp(
     if done is not None:
         return done
     ok = merit <= ACCEPTABLE and trusted(t, z)
-    if not trusted(t, z):
+    if not trusted(t, z):  # (never factorised unshifted with this active set)
         note += "; H is not positive on the free directions (M shifted)"
     return QPResult(d, lam, -sides.box_sum(z, n), ok, it, shift_max,
                     f"{note}; {'acceptable' if ok else 'best'}: KKT residual {merit:.1e}",
