@@ -16,7 +16,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 from pathlib import Path
 
@@ -31,6 +30,7 @@ from lienewton.dynamics.build import build
 from lienewton.harness.cli import app as cli
 from lienewton.harness.sweep import record as sweep_record
 from lienewton.harness.sweep import run as sweeps
+from lienewton.harness.sweep import runner
 from lienewton.models.errors import ProblemError
 from lienewton.models.problem import load_problem
 
@@ -750,23 +750,31 @@ def test_ctrl_c_between_a_rows_csv_line_and_its_recording_loses_neither(
 
 
 def test_ctrl_c_in_process_raises_sweep_interrupted_after_the_finished_rows(
-    slow_sweep, tmp_path, interruptible
+    slow_sweep, tmp_path, interruptible, monkeypatch
 ):
+    """Ctrl-C delivered while the third run is solving (raised from inside that run, not
+    on a timer, so that no machine is too fast or too slow for it): the two finished rows
+    are kept, the run in progress is not, and the handler is restored."""
     sweep_file, reference = slow_sweep
     out = tmp_path / "results.csv"
     sweep = sweeps.load_sweep(sweep_file)
-    timer = threading.Timer(0.5, signal.raise_signal, (signal.SIGINT,))
-    timer.start()
-    try:
-        with pytest.raises(sweeps.SweepInterrupted) as info:
-            sweeps.run_sweep(sweep, out, progress=False)
-    finally:
-        timer.cancel()
+    execute = runner.execute
+    calls = {"n": 0}
+
+    def ctrl_c_in_the_third(spec, pin_threads=True):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            signal.raise_signal(signal.SIGINT)
+        return execute(spec, pin_threads=pin_threads)
+
+    monkeypatch.setattr(runner, "execute", ctrl_c_in_the_third)
+    with pytest.raises(sweeps.SweepInterrupted) as info:
+        sweeps.run_sweep(sweep, out, progress=False)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
     text = out.read_text()
     n = text.count("\n") - 1
-    assert (info.value.done, info.value.total, info.value.path) == (n, 8, out)
-    assert 0 <= n < 8 and text.endswith("\n")
+    assert (info.value.done, info.value.total, info.value.path) == (n, 8, out) and n == 2
+    assert text.endswith("\n")
     assert set(untimed(text)) <= set(untimed(reference.read_text()))
     # The recording is closed and renamed into place on Ctrl-C: every finished run.
     assert len(recorded_runs(sweeps.companions(out)["recording"])) == n
