@@ -104,8 +104,12 @@ and modalgconst.f90, for the rules marked ALGENCAN):
   ‖∇φ‖ ≤ tol^1.5" has units that do not fit rows in their own units. Also INFEASIBLE: ρ
   would exceed ``rho_max`` (1e20, ALGENCAN's rhomax) while infeasible. The reported x is
   the iterate of smallest violation; ``detail`` names its worst row. The restoration's
-  evaluations (of the constraints only) are not in the counts, nor its iterates in the
-  history.
+  evaluations count in ``nfev``, ``ngev``, ``nhev`` and ``nfact`` as the subproblems' do
+  (φ's values, gradients and Hessians are the rows' and cost as much as the objective's:
+  on the 128-span cart-pole, 229 iterations and about 230 Hessians), and each check of
+  its early stop (the rows' values) in ``nfev``; its iterations are not in ``nit`` nor
+  its iterates in the history, since the loop goes on from x^k, not from its point (the
+  output line and an infeasible run's ``detail`` give their number).
 * Acceleration (option ``accelerate``; None: on exactly for ``newton``, whose inner solves
   use the exact Hessian): Newton's method on the KKT system by SQP steps, each step's QP
   by an active set from the last one or an interior point
@@ -613,12 +617,19 @@ class Restored:
         violation: Max violation at the end.
         nit: Iterations it took.
         status: How the run on φ ended.
+        nfev, ngev, nhev, nfact: Its evaluations of φ, ∇φ and ∇²φ and its factorisations,
+            with the rows' evaluations of its early-stop checks and of its final one in
+            ``nfev``.
     """
 
     stationary: bool
     violation: float
     nit: int
     status: Status
+    nfev: int = 0
+    ngev: int = 0
+    nhev: int = 0
+    nfact: int = 0
 
 
 def restore(
@@ -635,8 +646,11 @@ def restore(
     """Minimise the violation alone from x (module docstring, infeasibility), stopping once
     it is below ``rho_ratio`` times the violation at x."""
     target = rho_ratio * snap.violation
+    checks = 0
 
     def reduced(rec: IterationRecord, z: np.ndarray) -> bool:
+        nonlocal checks
+        checks += 1
         c = np.asarray(cons.values(z), dtype=float)
         return bool(violation(c, sides.lower, sides.upper).max(initial=0.0) <= target)
 
@@ -648,7 +662,8 @@ def restore(
     c = np.asarray(cons.values(run.x), dtype=float)
     reached = float(violation(c, sides.lower, sides.upper).max(initial=0.0))
     stationary = run.status in (Status.CONVERGED, Status.LINE_SEARCH_FAILED) and reached > target
-    return Restored(stationary, reached, run.nit, run.status)
+    return Restored(stationary, reached, run.nit, run.status, run.nfev + checks + 1, run.ngev,
+                    run.nhev, run.nfact)  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1283,6 +1298,10 @@ def augmented_lagrangian(
             )
             restored = restore(problem, cons, sides, x, snap, solve, rho_ratio, remaining,
                                scale_rows.sc)  # fmt: skip
+            nfev += restored.nfev
+            ngev += restored.ngev
+            nhev += restored.nhev
+            nfact += restored.nfact
             if output is not None:
                 print(
                     f"{method} restoration from outer {outer}: violation {snap.violation:.3e}"

@@ -10,6 +10,7 @@ answer, and Hypothesis-generated strictly convex banded QPs must end at a KKT po
 
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import numpy as np
@@ -21,6 +22,7 @@ from scipy.optimize import minimize as scipy_minimize
 
 from lienewton import solvers
 from lienewton.solvers import BandedHessian, SolverError, Status
+from lienewton.solvers import augmented_lagrangian as al
 from lienewton.solvers.augmented_lagrangian import initial_penalty
 from lienewton.solvers.constraints import RowSides, banded_gram, check_jacobian
 from lienewton.solvers.problems import BandedQuadratic, LinearConstraints, WithConstraints
@@ -464,6 +466,37 @@ def test_infeasible_problem_ends_infeasible_at_the_smallest_violation(method):
     assert "constraints could not be satisfied" in result.message
     assert "minimising the violation alone" in result.detail
     assert result.outer_iterations <= 6  # measured: 4 for each inner method
+
+
+@pytest.mark.parametrize("method", INNER)
+def test_the_restorations_evaluations_are_in_the_counts(method, monkeypatch):
+    """The infeasibility check's run on the violation alone costs evaluations as a
+    subproblem does: the totals are larger by exactly its counts (the same run with the
+    restoration's counts zeroed is the reference), and the history's last record agrees."""
+    real = al.restore
+    seen = []
+
+    def recorded(*args, **kwargs):
+        seen.append(real(*args, **kwargs))
+        return seen[-1]
+
+    def zeroed(*args, **kwargs):
+        return dataclasses.replace(real(*args, **kwargs), nfev=0, ngev=0, nhev=0, nfact=0)
+
+    monkeypatch.setattr(al, "restore", recorded)
+    counted = run(infeasible_problem(), method)
+    monkeypatch.setattr(al, "restore", zeroed)
+    reference = run(infeasible_problem(), method)
+    # here x^k is already the violation's minimiser: the run on φ stops after its gradient
+    assert len(seen) == 1 and seen[0].nfev > 0 and seen[0].ngev + seen[0].nhev > 0
+    assert counted.status is reference.status is Status.INFEASIBLE
+    np.testing.assert_array_equal(counted.x, reference.x)  # the same iterates
+    r = seen[0]
+    assert (counted.nit, counted.nfev, counted.ngev, counted.nhev, counted.nfact) == (
+        reference.nit, reference.nfev + r.nfev, reference.ngev + r.ngev,
+        reference.nhev + r.nhev, reference.nfact + r.nfact)  # fmt: skip
+    last = counted.history[-1]
+    assert (last.nfev, last.ngev, last.nhev) <= (counted.nfev, counted.ngev, counted.nhev)
 
 
 def inactive_problem() -> WithConstraints:
