@@ -94,8 +94,11 @@ and modalgconst.f90, for the rules marked ALGENCAN):
   :class:`Restoration`), to the absolute tolerance
   :data:`RESTORATION_TOL`·‖diag(sc) Jc‖_F‖sc·v‖₂, v = c − P(c), whatever the user's
   criterion (a relative test would scale it by φ itself: it passed after 0 iterations at
-  ‖∇φ‖ = 117 on the two-link), stopping early once the violation falls below
-  τ·violation(x^k). If it cannot (it ends
+  ‖∇φ‖ = 117 on the two-link), stopping early once the max violation falls below
+  τ·violation(x^k) or φ below τ·φ(x^k), either of which shows that x^k is not a stationary
+  point of φ (φ falls monotonically along the run, the max violation need not: on the
+  128-span cart-pole the φ test ends it after 127 iterations instead of 229). If it
+  cannot (it ends
   CONVERGED or LINE_SEARCH_FAILED, i.e. at a stationary point of φ), the problem is
   declared infeasible; otherwise the stall was slow progress (an ill-conditioned but
   feasible problem: a stall test alone, or a scaled stationarity test of φ at x^k, took a
@@ -106,8 +109,8 @@ and modalgconst.f90, for the rules marked ALGENCAN):
   the iterate of smallest violation; ``detail`` names its worst row. The restoration's
   evaluations count in ``nfev``, ``ngev``, ``nhev`` and ``nfact`` as the subproblems' do
   (φ's values, gradients and Hessians are the rows' and cost as much as the objective's:
-  on the 128-span cart-pole, 229 iterations and about 230 Hessians), and each check of
-  its early stop (the rows' values) in ``nfev``; its iterations are not in ``nit`` nor
+  on the 128-span cart-pole, 127 iterations and 128 Hessians), and each check of its early
+  stop (the rows' values) in ``nfev``; its iterations are not in ``nit`` nor
   its iterates in the history, since the loop goes on from x^k, not from its point (the
   output line and an infeasible run's ``detail`` give their number).
 * Acceleration (option ``accelerate``; None: on exactly for ``newton``, whose inner solves
@@ -620,6 +623,7 @@ class Restored:
         nfev, ngev, nhev, nfact: Its evaluations of φ, ∇φ and ∇²φ and its factorisations,
             with the rows' evaluations of its early-stop checks and of its final one in
             ``nfev``.
+        phi_fraction: φ at the end over φ at its start (NaN if that was 0).
     """
 
     stationary: bool
@@ -630,6 +634,7 @@ class Restored:
     ngev: int = 0
     nhev: int = 0
     nfact: int = 0
+    phi_fraction: float = math.nan
 
 
 def restore(
@@ -642,14 +647,29 @@ def restore(
     rho_ratio: float,
     max_time: float | None,
     sc: np.ndarray | None = None,
+    *,
+    phi_stop: bool = True,
 ) -> Restored:
     """Minimise the violation alone from x (module docstring, infeasibility), stopping once
-    it is below ``rho_ratio`` times the violation at x."""
+    the max violation is below ``rho_ratio`` times its value at x or, with ``phi_stop``,
+    φ below ``rho_ratio`` times φ(x): either shows that x is not a stationary point of φ.
+
+    φ falls monotonically along the method's iterates, the max violation need not: on the
+    128-span cart-pole at tol 1e-8 the run from outer iteration 4 has φ at 0.52 φ(x) after
+    120 iterations while the max violation swings between 0.29 and 0.74 N, and reaches 0.5 of
+    its start only at iteration 229 (127 with ``phi_stop``)."""
     target = rho_ratio * snap.violation
-    checks = 0
+    objective = Restoration(problem, cons, sides, x, sc)
+    phi0 = objective.fun(x)
+    phi_target = rho_ratio * phi0 if phi_stop else -math.inf
+    checks = 1  # φ(x), and then the rows at each iterate
+    fell = False  # φ fell below phi_target
 
     def reduced(rec: IterationRecord, z: np.ndarray) -> bool:
-        nonlocal checks
+        nonlocal checks, fell
+        if rec.fun <= phi_target:
+            fell = True
+            return True
         checks += 1
         c = np.asarray(cons.values(z), dtype=float)
         return bool(violation(c, sides.lower, sides.upper).max(initial=0.0) <= target)
@@ -657,13 +677,14 @@ def restore(
     tol = max(RESTORATION_TOL * snap.violation_scale, np.finfo(float).tiny)
     # Absolute: the user's "relative" would scale the test by φ itself (by ½‖v‖², which
     # made the test pass at once on a two-link run; module docstring).
-    run = solve(Restoration(problem, cons, sides, x, sc), x, tol, max_time, reduced,
-                criterion_k="absolute")  # fmt: skip
+    run = solve(objective, x, tol, max_time, reduced, criterion_k="absolute")
     c = np.asarray(cons.values(run.x), dtype=float)
     reached = float(violation(c, sides.lower, sides.upper).max(initial=0.0))
-    stationary = run.status in (Status.CONVERGED, Status.LINE_SEARCH_FAILED) and reached > target
+    stationary = (run.status in (Status.CONVERGED, Status.LINE_SEARCH_FAILED)
+                  and reached > target and not fell)  # fmt: skip
+    fraction = float(run.fun) / phi0 if phi0 > 0 else math.nan
     return Restored(stationary, reached, run.nit, run.status, run.nfev + checks + 1, run.ngev,
-                    run.nhev, run.nfact)  # fmt: skip
+                    run.nhev, run.nfact, fraction)  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1305,7 +1326,8 @@ def augmented_lagrangian(
             if output is not None:
                 print(
                     f"{method} restoration from outer {outer}: violation {snap.violation:.3e}"
-                    f" -> {restored.violation:.3e} in {restored.nit} iterations"
+                    f" -> {restored.violation:.3e}, the squared violation φ to "
+                    f"{restored.phi_fraction:.3g} of its start, in {restored.nit} iterations"
                     f" ({restored.status.name})",
                     file=output,
                 )

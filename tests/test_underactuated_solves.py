@@ -33,6 +33,7 @@ from lienewton.harness.refine import halved_objective, refine
 from lienewton.harness.validation import passive as pas
 from lienewton.harness.validation.validate import validate
 from lienewton.models.problem import load_problem
+from lienewton.solvers import augmented_lagrangian as al
 
 pytestmark = pytest.mark.slow
 
@@ -268,3 +269,34 @@ def test_starts_find_feasible_minima_with_the_passive_rows():
     for run in ms.runs:
         if run.minimum is not None:
             assert run.result.constraint_violation <= 1e-6
+
+
+def test_the_infeasibility_checks_phi_stop_changes_its_cost_not_the_run(monkeypatch):
+    """The cart-pole as shipped (``newton`` at minimize's default tol) runs the augmented
+    Lagrangian's infeasibility check from outer iteration 4, where its violation stalled
+    over three penalty increases from ρ = 10. Ending that check once φ has fallen by τ, as
+    well as once the max violation has, gives the same run (the check decides only whether
+    x^k is a stationary point of φ, and the loop goes on from x^k) in fewer iterations of
+    the check, and the run's counts differ by exactly the check's."""
+    _require_dm_control()
+    obj = build(load_problem("cartpole")).objective
+    real = al.restore
+    checks, runs = {}, {}
+    for phi_stop in (True, False):
+
+        def restore(*args, phi_stop=phi_stop, **kwargs):
+            checks[phi_stop] = real(*args, **kwargs, phi_stop=phi_stop)
+            return checks[phi_stop]
+
+        monkeypatch.setattr(al, "restore", restore)
+        runs[phi_stop] = solvers.minimize(obj, "newton")
+    fast, slow = checks[True], checks[False]
+    print(f"cart-pole's check: {fast.nit} iterations with the φ stop (φ to "
+          f"{fast.phi_fraction:.3g}), {slow.nit} without (φ to {slow.phi_fraction:.3g})")
+    assert not fast.stationary and not slow.stationary
+    assert fast.phi_fraction <= 0.5 and fast.nit < slow.nit and fast.nhev < slow.nhev
+    a, b = runs[True], runs[False]
+    assert a.success and b.success
+    np.testing.assert_array_equal(a.x, b.x)
+    assert (a.fun, a.nit, a.outer_iterations) == (b.fun, b.nit, b.outer_iterations)
+    assert a.nhev - fast.nhev == b.nhev - slow.nhev and a.nfev - fast.nfev == b.nfev - slow.nfev
