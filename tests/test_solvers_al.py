@@ -496,7 +496,7 @@ def test_the_restorations_evaluations_are_in_the_counts(method, monkeypatch):
         reference.nit, reference.nfev + r.nfev, reference.ngev + r.ngev,
         reference.nhev + r.nhev, reference.nfact + r.nfact)  # fmt: skip
     last = counted.history[-1]
-    assert (last.nfev, last.ngev, last.nhev) <= (counted.nfev, counted.ngev, counted.nhev)
+    assert last.nfev <= counted.nfev and last.ngev <= counted.ngev and last.nhev <= counted.nhev
 
 
 def inactive_problem() -> WithConstraints:
