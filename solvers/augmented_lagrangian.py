@@ -95,10 +95,10 @@ and modalgconst.f90, for the rules marked ALGENCAN):
   :data:`RESTORATION_TOL`·‖diag(sc) Jc‖_F‖sc·v‖₂, v = c − P(c), whatever the user's
   criterion (a relative test would scale it by φ itself: it passed after 0 iterations at
   ‖∇φ‖ = 117 on the two-link), stopping early once the max violation falls below
-  τ·violation(x^k) or φ below τ·φ(x^k), either of which shows that x^k is not a stationary
-  point of φ (φ falls monotonically along the run, the max violation need not: on the
-  128-span cart-pole the φ test ends it after 127 iterations instead of 229). If it
-  cannot (it ends
+  τ·violation(x^k) or φ below (1 − :data:`RESTORATION_FALL`)·φ(x^k), either of which shows
+  that x^k is not a stationary point of φ (φ falls monotonically along the run, the max
+  violation need not: on the 128-span cart-pole the φ test ends it after 17 iterations, the
+  max-violation test alone after 229). If it cannot (it ends
   CONVERGED or LINE_SEARCH_FAILED, i.e. at a stationary point of φ), the problem is
   declared infeasible; otherwise the stall was slow progress (an ill-conditioned but
   feasible problem: a stall test alone, or a scaled stationarity test of φ at x^k, took a
@@ -108,11 +108,10 @@ and modalgconst.f90, for the rules marked ALGENCAN):
   would exceed ``rho_max`` (1e20, ALGENCAN's rhomax) while infeasible. The reported x is
   the iterate of smallest violation; ``detail`` names its worst row. The restoration's
   evaluations count in ``nfev``, ``ngev``, ``nhev`` and ``nfact`` as the subproblems' do
-  (φ's values, gradients and Hessians are the rows' and cost as much as the objective's:
-  on the 128-span cart-pole, 127 iterations and 128 Hessians), and each check of its early
-  stop (the rows' values) in ``nfev``; its iterations are not in ``nit`` nor
-  its iterates in the history, since the loop goes on from x^k, not from its point (the
-  output line and an infeasible run's ``detail`` give their number).
+  (φ's values, gradients and Hessians are the rows' and cost as much as the objective's),
+  and each check of its early stop (the rows' values) in ``nfev``; its iterations are not
+  in ``nit`` nor its iterates in the history, since the loop goes on from x^k, not from
+  its point (the output line and an infeasible run's ``detail`` give their number).
 * Acceleration (option ``accelerate``; None: on exactly for ``newton``, whose inner solves
   use the exact Hessian): Newton's method on the KKT system by SQP steps, each step's QP
   by an active set from the last one or an interior point
@@ -199,6 +198,10 @@ from lienewton.solvers.tracker import Callback, check_settings, start_point
 # Infeasibility rule (module docstring).
 STALL_OUTER = 3
 RESTORATION_TOL = 1e-6
+# The check ends, x^k not stationary for φ, once φ has fallen by this fraction of φ(x^k):
+# any fall well above rounding shows it; a small one ends the check on a feasible
+# problem soon (the 128-span cart-pole: 17 iterations at 0.1, 127 at 0.5).
+RESTORATION_FALL = 0.1
 # ρ_1 is clipped to this range (ALGENCAN rhoinimin, rhoinimax).
 RHO_INIT_RANGE = (1e-8, 1e8)
 # Inner statuses that end the outer loop.
@@ -652,16 +655,17 @@ def restore(
 ) -> Restored:
     """Minimise the violation alone from x (module docstring, infeasibility), stopping once
     the max violation is below ``rho_ratio`` times its value at x or, with ``phi_stop``,
-    φ below ``rho_ratio`` times φ(x): either shows that x is not a stationary point of φ.
+    φ below (1 − :data:`RESTORATION_FALL`) φ(x): either shows that x is not a stationary
+    point of φ.
 
     φ falls monotonically along the method's iterates, the max violation need not: on the
-    128-span cart-pole at tol 1e-8 the run from outer iteration 4 has φ at 0.52 φ(x) after
-    120 iterations while the max violation swings between 0.29 and 0.74 N, and reaches 0.5 of
-    its start only at iteration 229 (127 with ``phi_stop``)."""
+    128-span cart-pole at tol 1e-8 the run from outer iteration 4 has φ at 0.93 φ(x) after
+    10 iterations and 0.52 after 120, while the max violation swings between 0.29 and 0.74
+    N and reaches 0.5 of its start only at iteration 229."""
     target = rho_ratio * snap.violation
     objective = Restoration(problem, cons, sides, x, sc)
     phi0 = objective.fun(x)
-    phi_target = rho_ratio * phi0 if phi_stop else -math.inf
+    phi_target = (1.0 - RESTORATION_FALL) * phi0 if phi_stop else -math.inf
     checks = 1  # φ(x), and then the rows at each iterate
     fell = False  # φ fell below phi_target
 

@@ -274,10 +274,11 @@ def test_starts_find_feasible_minima_with_the_passive_rows():
 def test_the_infeasibility_checks_phi_stop_changes_its_cost_not_the_run(monkeypatch):
     """The cart-pole as shipped (``newton`` at minimize's default tol) runs the augmented
     Lagrangian's infeasibility check from outer iteration 4, where its violation stalled
-    over three penalty increases from ρ = 10. Ending that check once φ has fallen by τ, as
-    well as once the max violation has, gives the same run (the check decides only whether
-    x^k is a stationary point of φ, and the loop goes on from x^k) in fewer iterations of
-    the check, and the run's counts differ by exactly the check's."""
+    over three penalty increases from ρ = 10. Ending that check once φ has fallen by
+    RESTORATION_FALL, as well as once the max violation has fallen by τ, gives the same run
+    (the check decides only whether x^k is a stationary point of φ, and the loop goes on
+    from x^k) in fewer iterations of the check, and the run's counts differ by exactly the
+    check's."""
     _require_dm_control()
     obj = build(load_problem("cartpole")).objective
     real = al.restore
@@ -294,7 +295,8 @@ def test_the_infeasibility_checks_phi_stop_changes_its_cost_not_the_run(monkeypa
     print(f"cart-pole's check: {fast.nit} iterations with the φ stop (φ to "
           f"{fast.phi_fraction:.3g}), {slow.nit} without (φ to {slow.phi_fraction:.3g})")
     assert not fast.stationary and not slow.stationary
-    assert fast.phi_fraction <= 0.5 and fast.nit < slow.nit and fast.nhev < slow.nhev
+    assert fast.phi_fraction <= 1 - al.RESTORATION_FALL and fast.nit < slow.nit
+    assert fast.nhev < slow.nhev
     a, b = runs[True], runs[False]
     assert a.success and b.success
     np.testing.assert_array_equal(a.x, b.x)
