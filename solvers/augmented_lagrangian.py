@@ -667,12 +667,10 @@ def restore(
     phi0 = objective.fun(x)
     phi_target = (1.0 - RESTORATION_FALL) * phi0 if phi_stop else -math.inf
     checks = 1  # φ(x), and then the rows at each iterate
-    fell = False  # φ fell below phi_target
 
     def reduced(rec: IterationRecord, z: np.ndarray) -> bool:
-        nonlocal checks, fell
+        nonlocal checks
         if rec.fun <= phi_target:
-            fell = True
             return True
         checks += 1
         c = np.asarray(cons.values(z), dtype=float)
@@ -684,8 +682,10 @@ def restore(
     run = solve(objective, x, tol, max_time, reduced, criterion_k="absolute")
     c = np.asarray(cons.values(run.x), dtype=float)
     reached = float(violation(c, sides.lower, sides.upper).max(initial=0.0))
+    # from the run's end, as ``reached``: its tracker tests convergence before the callback,
+    # so a last iterate that converged is not handed to ``reduced``
     stationary = (run.status in (Status.CONVERGED, Status.LINE_SEARCH_FAILED)
-                  and reached > target and not fell)  # fmt: skip
+                  and reached > target and not float(run.fun) <= phi_target)  # fmt: skip
     fraction = float(run.fun) / phi0 if phi0 > 0 else math.nan
     return Restored(stationary, reached, run.nit, run.status, run.nfev + checks + 1, run.ngev,
                     run.nhev, run.nfact, fraction)  # fmt: skip
