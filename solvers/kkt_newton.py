@@ -78,13 +78,7 @@ from lienewton.solvers.constraints import (
     rmatvec,
     violation,
 )
-from lienewton.solvers.equality_qp import (  # noqa: F401  (kkt_step, DENSE_SIZE: re-exported)
-    DENSE_SIZE,
-    dense_kkt,
-    hold_active,
-    independent_rows,
-    kkt_step,
-)
+from lienewton.solvers.equality_qp import dense_kkt, hold_active, independent_rows
 from lienewton.solvers.objective import Hessian, Objective
 from lienewton.solvers.qp import solve_qp
 
@@ -276,9 +270,9 @@ def second_order_ok(
 def sqp_step(H: Hessian, g: np.ndarray, Jc: scipy.sparse.csr_array, c: np.ndarray,
              sides: RowSides, box: Box, x: np.ndarray, bandwidth: int | None, ctol: float,
              up: np.ndarray, lo: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str] | None:  # fmt: skip
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
     """One SQP step: (dx (N,), λ (m,), active upper sides, active lower sides (m,) bool
-    each, how it was found), or None if the step's QP has no solution.
+    each), or None if the step's QP has no solution.
 
     The QP min ½dᵀHd + ∇Jᵀd s.t. lower ≤ c + Jc d ≤ upper, box(x + d), first by the
     active-set method :func:`~lienewton.solvers.equality_qp.hold_active` from the guess
@@ -294,13 +288,13 @@ def sqp_step(H: Hessian, g: np.ndarray, Jc: scipy.sparse.csr_array, c: np.ndarra
                        guess, np.zeros(x.size), ctol)  # fmt: skip
     if held is not None:
         d, lam, _, ra, _ = held
-        return d, lam, sides.up & (ra > 0), sides.lo & (ra < 0), "the active set held"
+        return d, lam, sides.up & (ra > 0), sides.lo & (ra < 0)
     q = solve_qp(H, g, Jc, lower, upper, box.lower - x, box.upper - x, bandwidth=bandwidth,
                  ctol=0.1 * ctol)  # fmt: skip
     if not q.converged:
         return None
     return q.d, _signed(q.multipliers, c + Jc @ q.d, sides), sides.up & (q.row_active > 0), \
-        sides.lo & (q.row_active < 0), q.note  # fmt: skip
+        sides.lo & (q.row_active < 0)  # fmt: skip
 
 
 def _signed(lam: np.ndarray, c: np.ndarray, sides: RowSides) -> np.ndarray:
@@ -399,7 +393,7 @@ def accelerate(
         if taken is None:
             note = "the step's quadratic program has no solution"
             break
-        dx, lam, up, lo, _ = taken
+        dx, lam, up, lo = taken
         x_new = box.project(x + dx)
         dx = x_new - x
         x = x_new

@@ -36,7 +36,7 @@ from hypothesis import strategies as st
 from test_solvers_al import HS71, assert_kkt, random_qps
 
 from lienewton import solvers
-from lienewton.solvers import BandedHessian, SolverError, Status, kkt_newton
+from lienewton.solvers import BandedHessian, SolverError, Status, equality_qp, kkt_newton
 from lienewton.solvers.bounds import Box
 from lienewton.solvers.constraints import RowSides
 
@@ -481,7 +481,7 @@ def _check_step(n, a, b, free_fraction, indefinite, banded, seed):
     x_ref[F] = z[:F.size]
     # one step from x0: g = ∇J(x0), rA = A x0 − b
     H_arg = BandedHessian.from_dense(H, b) if banded else H
-    step = kkt_newton.kkt_step(H_arg, H @ x0 + q, scipy.sparse.csr_array(A), A @ x0 - b_vec,
+    step = equality_qp.kkt_step(H_arg, H @ x0 + q, scipy.sparse.csr_array(A), A @ x0 - b_vec,
                                free)  # fmt: skip
     assert step is not None
     dx, lam = step
@@ -503,25 +503,25 @@ def test_kkt_step_reaches_the_equality_qps_solution_dense(n, b, indefinite, band
     b = min(b, n - 1)
     a = max(1, n // 4)
     size = _check_step(n, a, b, 0.8, indefinite, banded, seed)
-    assert size <= kkt_newton.DENSE_SIZE
+    assert size <= equality_qp.DENSE_SIZE
 
 
 @settings(max_examples=8, deadline=None)
-@given(st.integers(kkt_newton.DENSE_SIZE + 20, kkt_newton.DENSE_SIZE + 80), st.integers(1, 3),
+@given(st.integers(equality_qp.DENSE_SIZE + 20, equality_qp.DENSE_SIZE + 80), st.integers(1, 3),
        st.booleans(), st.integers(0, 2**32 - 1))  # fmt: skip
 def test_kkt_step_reaches_the_equality_qps_solution_sparse(n, b, indefinite, seed):
     """The same on the sparse path (SuperLU, N_F + a > DENSE_SIZE), banded H."""
     size = _check_step(n, 12, b, 0.97, indefinite, True, seed)
-    assert size > kkt_newton.DENSE_SIZE
+    assert size > equality_qp.DENSE_SIZE
 
 
-@pytest.mark.parametrize("n", [20, kkt_newton.DENSE_SIZE + 20])
+@pytest.mark.parametrize("n", [20, equality_qp.DENSE_SIZE + 20])
 def test_kkt_step_is_none_for_a_singular_system(n):
     """Two copies of one row make the KKT matrix singular, on both paths."""
     rng = np.random.default_rng(0)
     H, q, A, _ = _equality_qp(rng, n, 3, 2, False)
     A[1] = A[0]
-    step = kkt_newton.kkt_step(BandedHessian.from_dense(H, 2), q, scipy.sparse.csr_array(A),
+    step = equality_qp.kkt_step(BandedHessian.from_dense(H, 2), q, scipy.sparse.csr_array(A),
                                np.array([0.1, 0.1, 0.0]), np.ones(n, dtype=bool))  # fmt: skip
     assert step is None
 
