@@ -22,7 +22,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from lienewton.dynamics.compiled import as_f64, as_i64, helper, kernel
+from lienewton.solvers.jit import as_f64, as_i64, helper, kernel
 
 # Plain ``@kernel`` helpers, not ``inline="always"``: numba's IR inlining only slowed
 # compilation (see dynamics/fast_kernel.py).
@@ -80,7 +80,7 @@ def assemble(du, b, w, lam, curv, Hc, use_hc, d, gidx, hidx, g, ab):
 def assemble_banded(du, b, w, lam, curv, Hc, d: int, gidx, hidx, size_g: int, size_ab: int):
     """(g (size_g,), ab (size_ab,)): :func:`assemble` into fresh zero arrays.
 
-    Every array is normalised (:func:`lienewton.dynamics.compiled.as_f64`), so :func:`assemble` has
+    Every array is normalised (:func:`lienewton.solvers.jit.as_f64`), so :func:`assemble` has
     the one specialisation :func:`warm_signatures` lists.
     """
     g = np.zeros(size_g)

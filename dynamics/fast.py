@@ -22,8 +22,9 @@ import numba as nb
 import numpy as np
 
 from lienewton.dynamics import fast_kernel as fk
-from lienewton.dynamics.compiled import as_f64, as_i64, resolve_threads
+from lienewton.dynamics.compiled import resolve_threads
 from lienewton.models.model import Model
+from lienewton.solvers.jit import as_f64, as_i64
 
 # Below this many samples per thread, starting threads costs more than it saves.
 MIN_SAMPLES_PER_THREAD = 128

@@ -56,7 +56,7 @@ and :func:`second_serial` (forward, first derivatives and the contraction), each
 multithreaded twin ``*_parallel``; the three per-sample passes :func:`_forward`,
 :func:`_first` and :func:`_second` are shared, so numba compiles each once.  The small
 6-vector helpers are compiled once and inlined by LLVM at every call (``forceinline``,
-:func:`lienewton.dynamics.compiled.kernel`): left to itself LLVM called them, and the
+:func:`lienewton.solvers.jit.kernel`): left to itself LLVM called them, and the
 kernels ran 1.2–2.2× slower; numba's ``inline="always"`` would type and lower them again
 at every call site, which doubled the compile (measured both ways, see there).
 
@@ -83,7 +83,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from lienewton.dynamics.compiled import helper, kernel
+from lienewton.solvers.jit import helper, kernel
 
 # --- small 6-vector kernels (space-frame twists (ω, v), wrenches (m, f)) ------------
 # Every scale argument is a float (1.0, not 1), so that each helper has one specialisation.

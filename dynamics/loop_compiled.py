@@ -16,14 +16,15 @@ import numba as nb
 import numpy as np
 
 from lienewton.dynamics import loop_kernel
-from lienewton.dynamics.compiled import as_f64, as_i64, resolve_threads
+from lienewton.dynamics.compiled import resolve_threads
+from lienewton.solvers.jit import as_f64, as_i64
 
 
 class CompiledLoops:
     """The loop data of a :class:`~lienewton.dynamics.loops.LoopClosure` in the compiled
     kernels' layout, and the calls into them.
 
-    Every array is C-contiguous and writable (:func:`lienewton.dynamics.compiled.as_f64`),
+    Every array is C-contiguous and writable (:func:`lienewton.solvers.jit.as_f64`),
     so each kernel has the one specialisation :func:`loop_kernel.warm_signatures` lists.
 
     Args:

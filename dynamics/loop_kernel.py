@@ -34,7 +34,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from lienewton.dynamics.compiled import as_f64, as_i64, helper, kernel
+from lienewton.solvers.jit import as_f64, as_i64, helper, kernel
 
 # Plain ``@kernel`` helpers, not ``inline="always"``: numba's IR inlining only slowed
 # compilation (see dynamics/fast_kernel.py).

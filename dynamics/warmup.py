@@ -44,8 +44,10 @@ from collections.abc import Callable, Iterable
 from typing import Protocol, TextIO
 
 from lienewton.dynamics import assembly, fast, loop_kernel
-from lienewton.dynamics.compiled import MESSAGE, cache_dir, resolve_threads
+from lienewton.dynamics.compiled import MESSAGE, resolve_threads
 from lienewton.models.errors import InputError
+from lienewton.solvers import gram_kernel
+from lienewton.solvers.jit import cache_dir
 
 
 class Structured(Protocol):
@@ -88,8 +90,8 @@ def _jobs(parallel: bool, groups: Iterable[str] = KERNEL_GROUPS) -> list[tuple[C
             out += fast.warm_signatures(parallel, (KERNEL_GROUPS.index(group),))
         elif group == "loops":
             out += loop_kernel.warm_signatures(parallel)
-        else:
-            out += assembly.warm_signatures()
+        else:  # ∇²J's assembly and the constrained solvers' Jcᵀ D Jc
+            out += assembly.warm_signatures() + gram_kernel.warm_signatures()
     return out
 
 

@@ -174,7 +174,6 @@ import scipy.sparse
 from lienewton.solvers.bounds import Box
 from lienewton.solvers.constraints import (
     Constraints,
-    GramPattern,
     RowSides,
     add_hessians,
     as_csr,
@@ -210,6 +209,8 @@ _ENDING = (Status.NON_FINITE, Status.INDEFINITE, Status.BUDGET_EXHAUSTED, Status
 # iterates without evaluating again.
 _CACHE_SIZE = 64
 
+# The first outer iteration after which the acceleration is tried (module docstring).
+ACCEL_AFTER = 2
 # After a failed acceleration the next is tried once the violation has fallen below this
 # fraction of the violation where it failed (solvers/kkt_newton.py).
 ACCEL_RETRY = 0.1
@@ -370,7 +371,6 @@ class Subproblem:
         lam, mu_up, mu_lo: Safeguarded multipliers λ̄, μ̄⁺, μ̄⁻, shape (m,) each.
         x0: Start of the subproblem, shape (N,).
         scaling: The rows' and the objective's factors (:class:`Scaling`); None for none.
-        pattern: The Jacobian's sparsity layout for :func:`banded_gram`, or None.
 
     Attributes:
         rho_rows: Each row's penalty ρ w_i, shape (m,).
@@ -389,10 +389,8 @@ class Subproblem:
         mu_lo: np.ndarray,
         x0: np.ndarray,
         scaling: Scaling | None = None,
-        pattern: GramPattern | None = None,
     ) -> None:
         self.problem = problem
-        self.pattern = pattern
         # the penalty terms at the last c asked for: a Newton step asks at the same c for
         # ψ before the fused pass and for L_A and its gradient after it
         self._last: tuple[np.ndarray, Penalty] | None = None
@@ -440,7 +438,7 @@ class Subproblem:
     def _gram(self, Jc: scipy.sparse.csr_array, d: np.ndarray) -> Hessian:
         if self.bandwidth is None:
             return dense_gram(Jc, d)
-        return banded_gram(Jc, d, self.bandwidth, self.pattern)
+        return banded_gram(Jc, d, self.bandwidth)
 
     def _value(self, x: np.ndarray) -> Point:
         """J and c at x (c None where J is not finite), in one pass where the objective
@@ -1063,7 +1061,6 @@ def augmented_lagrangian(
     Jc_start = check_jacobian(c_start, Jc_start, sides.m, n, bandwidth, label)
     c_start = np.asarray(c_start, dtype=float)
     scale_rows = Scaling.at(g0, Jc_start) if scaling else Scaling.none(sides.m)
-    pattern = GramPattern.of(Jc_start, bandwidth) if bandwidth is not None else None
     rho = initial_penalty(f0, c_start, sides, scale_rows) if rho0 is None else float(rho0)
     lam, mu_up, mu_lo = _initial_multipliers(sides, multipliers0, multiplier_bound)
     eps = max(tol, math.sqrt(tol))
@@ -1172,7 +1169,7 @@ def augmented_lagrangian(
             outer -= 1
             status = Status.BUDGET_EXHAUSTED
             break
-        sub = Subproblem(problem, cons, sides, rho, lam, mu_up, mu_lo, x, scale_rows, pattern)
+        sub = Subproblem(problem, cons, sides, rho, lam, mu_up, mu_lo, x, scale_rows)
         log.begin(outer, sub, (elapsed, nit, nfev, ngev, nhev))
         # The inner test is absolute, ε_k times the outer scale max(1, |J|) at the
         # subproblem's start for criterion "relative": the Tracker's relative test would
@@ -1217,7 +1214,7 @@ def augmented_lagrangian(
                     f"{inner.status.name})"
                 )
                 snap, converged = by_least_squares, True
-        if (not converged and accelerate and outer > 1 and snap.finite
+        if (not converged and accelerate and outer >= ACCEL_AFTER and snap.finite
                 and inner.status not in _ENDING
                 and snap.measure <= rho_ratio * V_prev
                 and snap.violation <= ACCEL_RETRY * failed_at

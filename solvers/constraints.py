@@ -34,6 +34,7 @@ import scipy.sparse
 
 from lienewton.solvers.banded import BandedHessian
 from lienewton.solvers.errors import SolverError
+from lienewton.solvers.jit import as_f64, as_i64
 from lienewton.solvers.objective import Hessian
 
 
@@ -286,67 +287,49 @@ def _window_pairs(b: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(b + 1)
 
 
-@dataclasses.dataclass(frozen=True)
-class GramPattern:
-    """Where each stored entry of a CSR Jacobian goes in :func:`banded_gram`'s row windows,
-    for one sparsity pattern (a transcription's rows keep theirs from call to call).
+def banded_gram(Jc: scipy.sparse.csr_array, d: np.ndarray, bandwidth: int) -> BandedHessian:
+    """Jcᵀ diag(d) Jc in lower band storage, O(Σ_i nnz_i²), for rows within b + 1 columns.
 
-    Attributes:
-        indptr, indices: The pattern, copies.
-        start: Shape (m,), the first column of each row's window (kept inside [0, N)).
-        slot: Shape (nnz,), entry e's place in the flattened (m, b + 1) windows.
-        b: The half-bandwidth.
-    """
-
-    indptr: np.ndarray
-    indices: np.ndarray
-    start: np.ndarray
-    slot: np.ndarray
-    b: int
-
-    @classmethod
-    def of(cls, Jc: scipy.sparse.csr_array, bandwidth: int) -> GramPattern:
-        """The pattern of ``Jc`` (rows within b + 1 columns, :func:`check_jacobian`)."""
-        m, n = Jc.shape
-        b = max(0, min(int(bandwidth), n - 1))
-        first, _ = row_extents(Jc)
-        start = np.minimum(first, n - 1 - b)
-        entry_row = np.repeat(np.arange(m), np.diff(Jc.indptr))
-        slot = entry_row * (b + 1) + (Jc.indices - start[entry_row])
-        return cls(Jc.indptr.copy(), Jc.indices.copy(), start, slot, b)
-
-    def matches(self, Jc: scipy.sparse.csr_array) -> bool:
-        """True if ``Jc`` has this pattern."""
-        return (Jc.indptr is self.indptr or np.array_equal(Jc.indptr, self.indptr)) and (
-            Jc.indices is self.indices or np.array_equal(Jc.indices, self.indices)
-        )
-
-
-def banded_gram(
-    Jc: scipy.sparse.csr_array,
-    d: np.ndarray,
-    bandwidth: int,
-    pattern: GramPattern | None = None,
-) -> BandedHessian:
-    """Jcᵀ diag(d) Jc in lower band storage, O(m b²), for rows within b + 1 columns.
-
-    Only rows with d_i ≠ 0 are used (in the augmented Lagrangian, the active ones). Each
-    row is gathered into a dense window W_i of b + 1 entries starting at column s_i; then
-    for every band offset k, H[s_i + t + k, s_i + t] += d_i W_i[t] W_i[t + k], summed over
-    rows and offsets by one ``bincount``. Works on the CSR arrays directly (sparse row
-    slicing took 0.4 of this function's 0.65 ms on the two-link), with the windows'
-    layout from ``pattern`` when it matches ``Jc`` (:class:`GramPattern`, computed once per
-    run), else computed here.
+    Only rows with d_i ≠ 0 are used (in the augmented Lagrangian, the active ones). The
+    compiled kernel :func:`lienewton.solvers.gram_kernel.gram_band` loops over each row's
+    stored entries; :func:`banded_gram_reference` is the numpy version it is tested
+    against.
 
     Args:
         Jc: Shape (m, N), CSR, each row within b + 1 consecutive columns
             (:func:`check_jacobian`).
         d: Diagonal weights, shape (m,).
         bandwidth: Half-bandwidth b of the result (clipped to N − 1).
-        pattern: The windows' layout of Jc's sparsity pattern, or None.
 
     Returns:
         The (N, N) product as a BandedHessian of bandwidth min(b, N − 1).
+
+    Raises:
+        ValueError: A row with d_i ≠ 0 spans more than b + 1 columns.
+    """
+    from lienewton.solvers.gram_kernel import gram_band  # numba: imported where used
+
+    m, n = Jc.shape
+    b = max(0, min(int(bandwidth), n - 1))
+    ab = np.zeros((b + 1, n))
+    if Jc.nnz == 0:
+        return BandedHessian(ab)
+    outside = gram_band(as_i64(Jc.indptr), as_i64(Jc.indices), as_f64(Jc.data),
+                        as_f64(d), b, ab)  # fmt: skip
+    if outside >= 0:
+        raise ValueError(f"banded_gram: row {outside} has entries more than the bandwidth {b} "
+                         "columns apart")  # fmt: skip
+    return BandedHessian(ab)
+
+
+def banded_gram_reference(
+    Jc: scipy.sparse.csr_array, d: np.ndarray, bandwidth: int
+) -> BandedHessian:
+    """:func:`banded_gram` in numpy, the reference its kernel is tested against.
+
+    Each row is gathered into a dense window W_i of b + 1 entries starting at column s_i;
+    then for every band offset k, H[s_i + t + k, s_i + t] += d_i W_i[t] W_i[t + k], summed
+    over rows and offsets by one ``bincount``. Shapes as :func:`banded_gram`'s.
     """
     m, n = Jc.shape
     b = max(0, min(int(bandwidth), n - 1))
@@ -355,11 +338,13 @@ def banded_gram(
     rows = np.flatnonzero(d)
     if rows.size == 0 or Jc.nnz == 0:
         return BandedHessian(ab)
-    if pattern is None or pattern.b != b or not pattern.matches(Jc):
-        pattern = GramPattern.of(Jc, b)
-    W = np.bincount(pattern.slot, weights=Jc.data, minlength=m * (b + 1)).reshape(m, b + 1)
+    first, _ = row_extents(Jc)
+    start = np.minimum(first, n - 1 - b)
+    entry_row = np.repeat(np.arange(m), np.diff(Jc.indptr))
+    slot = entry_row * (b + 1) + (Jc.indices - start[entry_row])
+    W = np.bincount(slot, weights=Jc.data, minlength=m * (b + 1)).reshape(m, b + 1)
     W = W[rows]
-    start = pattern.start[rows]
+    start = start[rows]
     # every pair (t, t + k) of a window in one bincount: ab[k, s + t] += d W[t] W[t + k]
     t, t2 = _window_pairs(b)
     vals = d[rows, None] * W[:, t] * W[:, t2]

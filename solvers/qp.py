@@ -59,7 +59,6 @@ import scipy.sparse.linalg
 
 from lienewton.solvers.banded import BandedHessian
 from lienewton.solvers.constraints import (
-    GramPattern,
     add_hessians,
     banded_gram,
     dense_gram,
@@ -86,6 +85,11 @@ SHIFTS = 8  # δ = 1e-8 ‖M‖, ×100 a time
 # not positive on the free directions, so its step has no minimiser (measured on the Panda
 # after outer 1: 80 iterations, 0.4 s, for that answer).
 SHIFTED_STOP = 5
+# Equalities up to which the banded system is solved by the Schur complement
+# A_E M⁻¹ A_Eᵀ (M's banded Cholesky, me solves in one call), above by a sparse LU of the
+# whole matrix (:class:`_Factor`): the measured crossover of the cart-pole's step QPs lies
+# between 128 equalities (the complement 0.90 of the LU's time) and 256 (1.7–2.4×).
+SCHUR_MAX_EQ = 128
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,9 +190,14 @@ def _sides(lo, hi, d_lo, d_hi) -> tuple[_Sides, np.ndarray]:
 
 class _Factor:
     """M's Cholesky factor (which also proves M positive definite) and, with equalities,
-    the whole system's: for a banded M a sparse LU of [M A_Eᵀ; A_E −δI] (SuperLU, COLAMD:
-    measured on the double pendulum, 762 unknowns and 512 equalities, 1.4 ms against 16 ms
-    for the dense Schur complement A_E M⁻¹ A_Eᵀ), for a dense one that Schur complement.
+    the whole system's: the Schur complement A_E M⁻¹ A_Eᵀ + δI by Cholesky for a dense M
+    and for a banded one with at most :data:`SCHUR_MAX_EQ` equalities, else (or where
+    that complement is not positive to rounding) a sparse LU of [M A_Eᵀ; A_E −δI]
+    (SuperLU, COLAMD). Measured per step QP, interleaved, as time with the complement /
+    time with the LU: the Panda reach's (47 unknowns, 606 rows, 6 equalities) 0.64, the
+    shipped cart-pole's (124, 384, 64) 0.55–0.59, at 64 spans (252, 768, 128) 0.90, at
+    128 spans (508, 1536, 256) 1.7–2.4; on the double pendulum, 762 unknowns and 512
+    equalities, the LU 1.4 ms against 16 ms (docs/solvers.md, "The step's QP").
     δ = 1e-12 of M's scale: dependent equality rows (harmless in a consistent QP)."""
 
     def __init__(self, M, AE: scipy.sparse.csr_array, banded: bool):
@@ -206,6 +215,12 @@ class _Factor:
             return
         diag = M.ab[0] if banded else np.diag(M)
         delta = 1e-12 * max(float(np.abs(diag).max()), 1e-300)
+        if banded and me <= SCHUR_MAX_EQ:
+            try:
+                self.S = self._schur(AE, delta)
+                return
+            except np.linalg.LinAlgError:
+                pass  # S not positive to rounding (dependent rows): the LU, which copes
         if banded:
             K = scipy.sparse.bmat([[sparse_hessian(M), AE.T],
                                    [AE, -delta * scipy.sparse.identity(me)]], format="csc")
@@ -214,11 +229,15 @@ class _Factor:
             except RuntimeError as e:  # exactly singular
                 raise np.linalg.LinAlgError(str(e)) from None
             return
-        X = self._m_solve(AE.T.toarray())
+        self.S = self._schur(AE, delta)
+
+    def _schur(self, AE: scipy.sparse.csr_array, delta: float):
+        """The Cholesky factor of A_E M⁻¹ A_Eᵀ + δI (LinAlgError if not positive)."""
+        X = self._m_solve(AE.T.toarray())  # (N, me): me solves in one call
         S = AE @ X
         S = 0.5 * (S + S.T)
-        self.S = scipy.linalg.cho_factor(S + delta * np.eye(me), lower=True,
-                                         check_finite=False)  # fmt: skip
+        return scipy.linalg.cho_factor(S + delta * np.eye(S.shape[0]), lower=True,
+                                       check_finite=False)  # fmt: skip
 
     def _m_solve(self, r):
         if self.banded:
@@ -293,12 +312,11 @@ def solve_qp(
     scale_p = 1.0 + float(np.abs(np.concatenate([sides.beta, bE])).max(initial=0.0))
     rho = EQ_WEIGHT * max(h_norm, 1.0) / max(float(row_sq[eq].max(initial=0.0)), 1e-300)
     rho_max = rho * 100.0**EQ_GROWTHS  # over the whole run: ρ only ever grows
-    pattern = GramPattern.of(A, bandwidth) if banded and m else None
     gram_eq = None
     if eq.size:
         ones = np.zeros(m)
         ones[eq] = 1.0
-        gram_eq = banded_gram(A, ones, bandwidth, pattern).ab if banded else dense_gram(A, ones)
+        gram_eq = banded_gram(A, ones, bandwidth).ab if banded else dense_gram(A, ones)
         if banded and gram_eq.shape[0] < bandwidth + 1:
             gram_eq = np.vstack([gram_eq, np.zeros((bandwidth + 1 - gram_eq.shape[0], n))])
     d = np.zeros(n)
@@ -381,7 +399,7 @@ def solve_qp(
         factor = None
         # H + Aᵀ D A once per iteration; the equalities' ρ A_EᵀA_E and the shift per attempt
         if banded:
-            base = add_hessians([Hd, banded_gram(A, D, bandwidth, pattern)], n, bandwidth).ab
+            base = add_hessians([Hd, banded_gram(A, D, bandwidth)], n, bandwidth).ab
         else:
             base = Hd + dense_gram(A, D)
         for attempt in range(EQ_GROWTHS + SHIFTS + 1):

@@ -118,10 +118,11 @@ for d in (f.tau_serial, f.first_serial, f.second_serial, lk._newton_samples, lk.
 @pytest.mark.timeout(1800)
 def test_a_tree_warms_up_without_the_loop_kernels_and_then_compiles_nothing(cold):
     """``solve``/``validate`` of a tree warm up ``kernels_for(built)``: no loop kernel is
-    compiled (or loaded), and the solves, derivatives and validation after it compile
-    nothing, as after the full warm-up."""
+    compiled (or loaded), and the solves, derivatives and validation after it, a solve with
+    hard torque limits included, compile nothing, as after the full warm-up."""
     script = """
 import lienewton.dynamics.loop_kernel as lk
+import lienewton.solvers.gram_kernel as gram_kernel
 from lienewton.dynamics import warmup
 from lienewton.dynamics.build import build
 from lienewton.harness.validation.validate import validate
@@ -137,7 +138,12 @@ with numba.core.event.install_recorder("numba:compile") as compiles:
     for method in ("newton", "bfgs", "steepest_descent"):
         r = solvers.minimize(obj, method=method, max_iter=3)
     validate(built, solvers.minimize(obj, method="newton").x)
+    # hard torque limits: the augmented Lagrangian's Gram kernel is in the assembly group
+    limited = build(problems.load_problem("two_link").replace(
+        force_limits={"shoulder": (-9.7, 9.7), "elbow": (-9.7, 9.7)}))
+    assert solvers.minimize(limited.objective, method="newton").status.name == "CONVERGED"
 print("compiles_after_warm_up", len(compiles.buffer))
+print("gram_signatures", len(gram_kernel.gram_band.signatures))
 print("loop_signatures", sum(len(d.signatures) for d in (lk._newton_samples, lk._zero_order,
                                                          lk._taylor)))
 """
@@ -147,21 +153,23 @@ print("loop_signatures", sum(len(d.signatures) for d in (lk._newton_samples, lk.
     counts = dict(line.split() for line in run.stdout.split("\n") if line.strip())
     assert counts["groups"] == "tau,first,second,assembly"
     assert counts["compiles_after_warm_up"] == "0", run.stdout
+    assert counts["gram_signatures"] == "1", run.stdout
     assert counts["loop_signatures"] == "0", run.stdout
 
 
 # Imports lienewton's kernels and a numba function of the user's own (in a file of its own),
 # then prints, as JSON: whether os.environ changed, numba's CACHE_DIR, the cache folders of
-# every kernel of the three kernel modules and of the user's function.
+# every kernel of the four kernel modules and of the user's function.
 _CACHE_SCRIPT = """
 import json, os, sys
 before = dict(os.environ)
 import numba
 import lienewton.dynamics
 from lienewton.dynamics import assembly, fast_kernel, loop_kernel
+from lienewton.solvers import gram_kernel
 sys.path.insert(0, sys.argv[1])
 import users_module
-kernels = [d for m in (fast_kernel, loop_kernel, assembly) for d in vars(m).values()
+kernels = [d for m in (fast_kernel, loop_kernel, assembly, gram_kernel) for d in vars(m).values()
            if isinstance(d, numba.core.registry.CPUDispatcher)]
 print(json.dumps(dict(
     environ_unchanged=dict(os.environ) == before,
@@ -195,7 +203,7 @@ def test_cache_folder_defaults_per_user_and_respects_the_user(tmp_path):
     got = _cache_folders(tmp_path, env)
     assert got["environ_unchanged"], got
     assert got["numba_cache_dir"] == "", got
-    assert len(got["ours"]) == 1, got  # one source folder, one cache sub-folder
+    assert len(got["ours"]) == 2, got  # dynamics/ and solvers/: a cache sub-folder each
     if sys.platform.startswith("linux"):
         for path in got["ours"]:
             folder = Path(path).parent

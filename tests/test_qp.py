@@ -102,6 +102,34 @@ def test_random_banded_qps_meet_qpoases(n, b, m, me, box, seed):
     np.testing.assert_allclose(dense.d, r.d, rtol=0, atol=1e-6 * (1 + np.abs(x).max()))
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(8, 40), st.integers(1, 5), st.integers(1, 40), st.integers(1, 12),
+       st.booleans(), st.integers(0, 2**32 - 1))  # fmt: skip
+def test_the_schur_complement_and_the_sparse_lu_give_one_answer(n, b, m, me, dependent, seed):
+    """The banded system with equalities by A_E M⁻¹ A_Eᵀ (≤ SCHUR_MAX_EQ rows) and by the
+    sparse LU of the whole matrix: the same minimiser, also with an equality row repeated
+    (dependent rows, which δ regularises)."""
+    from lienewton.solvers import qp
+
+    b = min(b, n - 2)
+    me = min(me, m)
+    rng = np.random.default_rng(seed)
+    H, g, A, lo, hi, d_lo, d_hi = banded_qp(rng, n, b, m, me, False)
+    if dependent:
+        i = np.flatnonzero(lo == hi)[0]
+        A, lo, hi = np.vstack([A, 2.0 * A[i]]), np.r_[lo, 2.0 * lo[i]], np.r_[hi, 2.0 * hi[i]]
+    args = (BandedHessian.from_dense(H, b), g, scipy.sparse.csr_array(A), lo, hi)
+    answers = []
+    for most in (qp.SCHUR_MAX_EQ, 0):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(qp, "SCHUR_MAX_EQ", most)
+            answers.append(solve_qp(*args, bandwidth=b))
+    assert all(r.converged for r in answers), [r.note for r in answers]
+    check_kkt(answers[0], H, g, A, lo, hi, None, None)
+    np.testing.assert_allclose(answers[0].d, answers[1].d, rtol=0,
+                               atol=1e-7 * (1 + np.abs(answers[1].d).max()))  # fmt: skip
+
+
 @settings(max_examples=20, deadline=None)
 @given(st.integers(10, 30), st.integers(0, 2**32 - 1))
 def test_an_indefinite_hessian_positive_on_the_equalities_null_space(n, seed):

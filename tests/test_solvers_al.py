@@ -24,7 +24,12 @@ from lienewton import solvers
 from lienewton.solvers import BandedHessian, SolverError, Status
 from lienewton.solvers import augmented_lagrangian as al
 from lienewton.solvers.augmented_lagrangian import initial_penalty
-from lienewton.solvers.constraints import RowSides, banded_gram, check_jacobian
+from lienewton.solvers.constraints import (
+    RowSides,
+    banded_gram,
+    banded_gram_reference,
+    check_jacobian,
+)
 from lienewton.solvers.problems import BandedQuadratic, LinearConstraints, WithConstraints
 
 INNER = ["steepest_descent", "newton", "bfgs"]
@@ -739,6 +744,46 @@ def test_banded_gram_equals_the_dense_product():
     d[::3] = 0.0
     dense = Jc.toarray().T @ np.diag(d) @ Jc.toarray()
     np.testing.assert_allclose(banded_gram(Jc, d, 3).to_dense(), dense, rtol=1e-14, atol=1e-14)
+
+
+@st.composite
+def banded_rows(draw):
+    """(Jc CSR with int32 indices, duplicates and empty rows, d with zeros, b): every row
+    within b + 1 columns."""
+    n = draw(st.integers(1, 30))
+    b = draw(st.integers(0, 12))
+    m = draw(st.integers(0, 25))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    rows, cols = [], []
+    for i in range(m):
+        s = rng.integers(0, n)
+        width = min(b + 1, n - s)
+        k = rng.integers(0, 2 * width + 1)
+        rows += [i] * k
+        cols += list(s + rng.integers(0, width, k))
+    indptr = np.searchsorted(np.array(rows, dtype=np.int64), np.arange(m + 1))
+    Jc = scipy.sparse.csr_array((rng.normal(size=len(rows)), np.array(cols, dtype=np.int32),
+                                 indptr.astype(np.int32)), shape=(m, n))  # fmt: skip
+    d = rng.uniform(-1, 2, m) * (rng.uniform(size=m) < 0.7)
+    return Jc, d, b
+
+
+@settings(max_examples=60, deadline=None)
+@given(banded_rows())
+def test_the_gram_kernel_equals_its_numpy_reference_and_the_dense_product(case):
+    Jc, d, b = case
+    dense = Jc.toarray().T @ (d[:, None] * Jc.toarray())
+    fast, ref = banded_gram(Jc, d, b), banded_gram_reference(Jc, d, b)
+    scale = max(1.0, float(np.abs(dense).max(initial=0.0)))
+    np.testing.assert_allclose(fast.ab, ref.ab, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(fast.to_dense(), dense, rtol=0, atol=1e-13 * scale)
+
+
+def test_the_gram_kernel_refuses_a_row_wider_than_the_band():
+    Jc = scipy.sparse.csr_array(np.array([[1.0, 0.0, 0.0, 2.0], [0.0, 1.0, 1.0, 0.0]]))
+    with pytest.raises(ValueError, match="row 0 has entries more than the bandwidth 2 columns"):
+        banded_gram(Jc, np.array([1.0, 1.0]), 2)
+    banded_gram(Jc, np.array([0.0, 1.0]), 2)  # the wide row's weight is 0: not used
 
 
 def test_initial_penalty_is_the_scaled_formula():
