@@ -90,6 +90,12 @@ SHIFTED_STOP = 5
 # whole matrix (:class:`_Factor`): the measured crossover of the cart-pole's step QPs lies
 # between 128 equalities (the complement 0.90 of the LU's time) and 256 (1.7–2.4×).
 SCHUR_MAX_EQ = 128
+# Steps of iterative refinement of the banded complement's solves: M carries ρ A_EᵀA_E
+# and the barrier's weights, so A_E M⁻¹ A_Eᵀ loses digits the whole system's LU keeps
+# (found by Hypothesis: a banded QP with H positive definite, 8 equalities, where the
+# unrefined steps wandered and M lost positivity after 35 iterations against the LU's 19;
+# with one step, 400 random QPs of that test's family give the LU's answer to 1e-7).
+SCHUR_REFINE = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,10 +204,14 @@ class _Factor:
     shipped cart-pole's (124, 384, 64) 0.55–0.59, at 64 spans (252, 768, 128) 0.90, at
     128 spans (508, 1536, 256) 1.7–2.4; on the double pendulum, 762 unknowns and 512
     equalities, the LU 1.4 ms against 16 ms (docs/solvers.md, "The step's QP").
-    δ = 1e-12 of M's scale: dependent equality rows (harmless in a consistent QP)."""
+    δ = 1e-12 of M's scale: dependent equality rows (harmless in a consistent QP). The
+    banded complement's solves get one step of iterative refinement on the whole system
+    (:data:`SCHUR_REFINE`)."""
 
     def __init__(self, M, AE: scipy.sparse.csr_array, banded: bool):
         self.banded = banded
+        self.M = M
+        self.delta = 0.0
         if banded:
             self.ch = M.cholesky()  # LinAlgError if not positive definite
         else:
@@ -214,7 +224,7 @@ class _Factor:
         if not me:
             return
         diag = M.ab[0] if banded else np.diag(M)
-        delta = 1e-12 * max(float(np.abs(diag).max()), 1e-300)
+        delta = self.delta = 1e-12 * max(float(np.abs(diag).max()), 1e-300)
         if banded and me <= SCHUR_MAX_EQ:
             try:
                 self.S = self._schur(AE, delta)
@@ -249,11 +259,21 @@ class _Factor:
         if self.lu is not None:
             sol = self.lu.solve(np.concatenate([r, -rE]))
             return sol[: r.size], sol[r.size :]
+        dd, dy = self._schur_solve(r, rE)
+        if self.banded and self.S is not None:
+            for _ in range(SCHUR_REFINE):  # the residual of [M A_Eᵀ; A_E −δI] (dd; dy)
+                r1 = r - self.M @ dd - rmatvec(self.AE, dy)
+                r2 = -rE - (self.AE @ dd - self.delta * dy)
+                c1, c2 = self._schur_solve(r1, -r2)
+                dd, dy = dd + c1, dy + c2
+        return dd, dy
+
+    def _schur_solve(self, r: np.ndarray, rE: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = self._m_solve(r)
         if self.S is None:
             return u, np.zeros(0)
         dy = scipy.linalg.cho_solve(self.S, self.AE @ u + rE, check_finite=False)
-        return u - self._m_solve(self.AE.T @ dy), dy
+        return u - self._m_solve(rmatvec(self.AE, dy)), dy
 
 
 def _max_step(v: np.ndarray, dv: np.ndarray, tau: float) -> float:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from lienewton.solvers.banded import BandedHessian
@@ -105,10 +105,11 @@ def test_random_banded_qps_meet_qpoases(n, b, m, me, box, seed):
 @settings(max_examples=30, deadline=None)
 @given(st.integers(8, 40), st.integers(1, 5), st.integers(1, 40), st.integers(1, 12),
        st.booleans(), st.integers(0, 2**32 - 1))  # fmt: skip
+@example(29, 1, 29, 8, False, 29)  # without qp.SCHUR_REFINE: 35 iterations, M lost positivity
 def test_the_schur_complement_and_the_sparse_lu_give_one_answer(n, b, m, me, dependent, seed):
-    """The banded system with equalities by A_E M⁻¹ A_Eᵀ (≤ SCHUR_MAX_EQ rows) and by the
-    sparse LU of the whole matrix: the same minimiser, also with an equality row repeated
-    (dependent rows, which δ regularises)."""
+    """The banded system with equalities by A_E M⁻¹ A_Eᵀ (≤ SCHUR_MAX_EQ rows, its solves
+    refined) and by the sparse LU of the whole matrix: the same minimiser, also with an
+    equality row repeated (dependent rows, which δ regularises)."""
     from lienewton.solvers import qp
 
     b = min(b, n - 2)
