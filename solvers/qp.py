@@ -90,6 +90,16 @@ SHIFTED_STOP = 5
 # whole matrix (:class:`_Factor`): the measured crossover of the cart-pole's step QPs lies
 # between 128 equalities (the complement 0.90 of the LU's time) and 256 (1.7–2.4×).
 SCHUR_MAX_EQ = 128
+# The barrier's weights z/t in M, at most this times ‖H‖: a row held that hard is an
+# equality to M's precision, and weights past it (z/t grows as 1/μ on the active rows)
+# leave H below M's rounding, whose Cholesky then fails with the QP not yet solved.
+# Measured on random feasible convex banded QPs (tests/test_qp.py's family, up to 150
+# unknowns, 120 rows, 60 equalities, dependent rows and boxes), those unsolved by the
+# complement or the LU: of 1500, 20 without the cap, 19 / 2 / 7 with 1e10 / 1e12 / 1e14;
+# of 1500 more, 8 against 3 with 1e12. The solver runs measured in docs/solvers.md (the
+# two-link, the rung, both Pandas, the cart-pole at 3 sizes, the double pendulum) keep
+# their counts and J to 12 digits.
+WEIGHT_CAP = 1e12
 # Steps of iterative refinement of the banded complement's solves: M carries ρ A_EᵀA_E
 # and the barrier's weights, so A_E M⁻¹ A_Eᵀ loses digits the whole system's LU keeps
 # (found by Hypothesis: a banded QP with H positive definite, 8 equalities, where the
@@ -332,6 +342,7 @@ def solve_qp(
     scale_p = 1.0 + float(np.abs(np.concatenate([sides.beta, bE])).max(initial=0.0))
     rho = EQ_WEIGHT * max(h_norm, 1.0) / max(float(row_sq[eq].max(initial=0.0)), 1e-300)
     rho_max = rho * 100.0**EQ_GROWTHS  # over the whole run: ρ only ever grows
+    weight_cap = WEIGHT_CAP * max(h_norm, 1.0)
     gram_eq = None
     if eq.size:
         ones = np.zeros(m)
@@ -416,6 +427,8 @@ def solve_qp(
         D = sides.row_weight(w, m)
         Dbox = sides.box_weight(w, n)
         D[eq] = 0.0
+        np.minimum(D, weight_cap, out=D)  # (WEIGHT_CAP)
+        np.minimum(Dbox, weight_cap, out=Dbox)
         factor = None
         # H + Aᵀ D A once per iteration; the equalities' ρ A_EᵀA_E and the shift per attempt
         if banded:

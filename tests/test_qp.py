@@ -102,6 +102,36 @@ def test_random_banded_qps_meet_qpoases(n, b, m, me, box, seed):
     np.testing.assert_allclose(dense.d, r.d, rtol=0, atol=1e-6 * (1 + np.abs(x).max()))
 
 
+# (n, b, m, me, box, dependent, seed) of banded_qp draws that ended unsolved ("M could not
+# be made positive definite") on both paths before qp.WEIGHT_CAP
+UNSOLVED_BEFORE_THE_CAP = [
+    (24, 3, 75, 23, True, False, 2632829129), (99, 3, 96, 12, False, False, 1933663199),
+    (46, 6, 46, 16, False, False, 601774460), (66, 4, 16, 7, True, False, 493871272),
+    (36, 5, 34, 20, True, True, 3592334502), (87, 4, 114, 38, False, True, 3267034049),
+]
+
+
+@pytest.mark.parametrize("case", UNSOLVED_BEFORE_THE_CAP)
+@pytest.mark.parametrize("most", ["schur", "lu"])
+def test_capped_barrier_weights_solve_qps_whose_m_lost_positivity(case, most):
+    """Feasible convex QPs (H positive definite) whose active rows' weights z/t grew until
+    M's Cholesky failed: with the weights capped they are solved, KKT holding, by the
+    complement and by the LU."""
+    from lienewton.solvers import qp
+
+    n, b, m, me, box, dependent, seed = case
+    H, g, A, lo, hi, d_lo, d_hi = banded_qp(np.random.default_rng(seed), n, b, m, me, box)
+    if dependent:
+        i = np.flatnonzero(lo == hi)[0]
+        A, lo, hi = np.vstack([A, 2.0 * A[i]]), np.r_[lo, 2.0 * lo[i]], np.r_[hi, 2.0 * hi[i]]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(qp, "SCHUR_MAX_EQ", qp.SCHUR_MAX_EQ if most == "schur" else 0)
+        r = solve_qp(BandedHessian.from_dense(H, b), g, scipy.sparse.csr_array(A), lo, hi,
+                     d_lo, d_hi, bandwidth=b)  # fmt: skip
+    assert r.converged, r.note
+    check_kkt(r, H, g, A, lo, hi, d_lo, d_hi)
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.integers(8, 40), st.integers(1, 5), st.integers(1, 40), st.integers(1, 12),
        st.booleans(), st.integers(0, 2**32 - 1))  # fmt: skip
