@@ -50,6 +50,12 @@ def banded_qp(rng, n, b, m, me, box, indefinite_shift=None):
     return H, g, A, lo, hi, d_lo, d_hi
 
 
+def with_a_dependent_equality(A, lo, hi):
+    """(A, lo, hi) with the first equality row appended again, doubled: a dependent row."""
+    i = np.flatnonzero(lo == hi)[0]
+    return np.vstack([A, 2.0 * A[i]]), np.r_[lo, 2.0 * lo[i]], np.r_[hi, 2.0 * hi[i]]
+
+
 def qpoases(H, g, A, lo, hi, d_lo, d_hi):
     n = g.size
     S = ca.conic("S", "qpoases", {"h": ca.DM(H).sparsity(), "a": ca.DM(A).sparsity()},
@@ -122,8 +128,7 @@ def test_capped_barrier_weights_solve_qps_whose_m_lost_positivity(case, most):
     n, b, m, me, box, dependent, seed = case
     H, g, A, lo, hi, d_lo, d_hi = banded_qp(np.random.default_rng(seed), n, b, m, me, box)
     if dependent:
-        i = np.flatnonzero(lo == hi)[0]
-        A, lo, hi = np.vstack([A, 2.0 * A[i]]), np.r_[lo, 2.0 * lo[i]], np.r_[hi, 2.0 * hi[i]]
+        A, lo, hi = with_a_dependent_equality(A, lo, hi)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(qp, "SCHUR_MAX_EQ", qp.SCHUR_MAX_EQ if most == "schur" else 0)
         r = solve_qp(BandedHessian.from_dense(H, b), g, scipy.sparse.csr_array(A), lo, hi,
@@ -147,8 +152,7 @@ def test_the_schur_complement_and_the_sparse_lu_give_one_answer(n, b, m, me, dep
     rng = np.random.default_rng(seed)
     H, g, A, lo, hi, d_lo, d_hi = banded_qp(rng, n, b, m, me, False)
     if dependent:
-        i = np.flatnonzero(lo == hi)[0]
-        A, lo, hi = np.vstack([A, 2.0 * A[i]]), np.r_[lo, 2.0 * lo[i]], np.r_[hi, 2.0 * hi[i]]
+        A, lo, hi = with_a_dependent_equality(A, lo, hi)
     args = (BandedHessian.from_dense(H, b), g, scipy.sparse.csr_array(A), lo, hi)
     answers = []
     for most in (qp.SCHUR_MAX_EQ, 0):
