@@ -325,6 +325,38 @@ class TrajectoryConstraints:
             return np.full(self.m, np.nan), scipy.sparse.csr_array((self.m, self.obj.n))
         return np.concatenate(vals), self._csr(blocks)
 
+    def cost_gradient_and_jacobian(self, x):
+        """(J, ∇J (N,), c (m,), ∂c/∂x (m, N) CSR) with one first-order pass of the stage at
+        the cost's nodes, where the objective's ``grad`` and :meth:`jacobian` would make one
+        each (the IPOPT adapter's gradient and Jacobian at one x). (+inf, NaN, NaN, empty)
+        where the loops cannot close. The reference is ``(*obj.grad(x), *jacobian(x))``
+        (tests/test_constraints.py, ``check_constraint_derivatives``)."""
+        obj = self.obj
+        if not (self.groups and self.groups[0].on_cost):
+            return (*obj.grad(x), *self.jacobian(x))
+        nu = self.layout.nu
+        C = obj.control_points(x)
+        vals, blocks = [], []
+        try:
+            for g in self.groups:
+                o, do = self.outputs.jacobian(*g.sampling.states(C))
+                if g.on_cost:
+                    u, du = o[:, :nu], do[:, :nu]
+                vals.append(self._rows(g, o).ravel())
+                blocks.append((g, self._row_jacobian(g, do)))
+            for b in self.targets:
+                c, Jz = self._target_jacobian(b, C)
+                vals.append(c)
+                blocks.append((b, Jz))
+        except LoopClosureError as e:
+            obj.infeasible = str(e)
+            return (np.inf, np.full(obj.n, np.nan), np.full(self.m, np.nan),
+                    scipy.sparse.csr_array((self.m, obj.n)))  # fmt: skip
+        val, lam, _ = obj.cost.derivatives(u)
+        phi, dphi = obj.terminal_penalty(x)
+        f = float(obj.quad.w @ val) + phi
+        return f, obj._gradient(du @ obj._Z, lam, dphi), np.concatenate(vals), self._csr(blocks)
+
     def hessian(self, x, mult) -> BandedHessian:
         """Σ_i mult_i ∇²c_i(x) as a BandedHessian of the objective's bandwidth."""
         obj = self.obj

@@ -497,6 +497,17 @@ class TrajectoryObjective:
             return self.fun(x), np.zeros(0)
         return self.constraints.cost_and_values(x)
 
+    def grad_and_jacobian(self, x):
+        """(J, ∇J, c, Jc) in one first-order pass of the stage at the cost's nodes (the
+        IPOPT adapter's fast path; the constraints'
+        :meth:`~lienewton.dynamics.constraints.TrajectoryConstraints.cost_gradient_and_jacobian`).
+        Unconstrained: (J, ∇J, an empty c, an empty (0, N) Jc)."""
+        if self.constraints is None:
+            import scipy.sparse
+
+            return (*self.grad(x), np.zeros(0), scipy.sparse.csr_array((0, self.n)))
+        return self.constraints.cost_gradient_and_jacobian(x)
+
     def lagrangian_hess(self, x, mult, obj_factor: float = 1.0):
         """(J, ∇J, c, Jc, H) with H = obj_factor·∇²J + Σ_i mult_i ∇²c_i in one pass of the
         stage (the ``lienewton.solvers.constraints`` fast path; the constraints'

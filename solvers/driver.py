@@ -51,8 +51,15 @@ from lienewton.solvers.check import check_derivatives as _check_derivatives
 from lienewton.solvers.errors import SolverError
 from lienewton.solvers.method import PER_PARAMETER
 from lienewton.solvers.objective import Objective
-from lienewton.solvers.registry import METHODS, MethodSpec, check_supports, fun_only_methods, get
-from lienewton.solvers.result import Result
+from lienewton.solvers.registry import (
+    METHODS,
+    MethodSpec,
+    check_supports,
+    fun_only_methods,
+    get,
+    is_ours,
+)
+from lienewton.solvers.result import Result, Status
 from lienewton.solvers.tracker import Callback, start_point
 
 Method = Callable[..., Result]
@@ -299,4 +306,15 @@ def minimize(
         raise SolverError(f"method {method!r} returned {type(result).__name__}, not Result")
     if check is not None:
         result = dataclasses.replace(result, derivative_check=check)
-    return result
+    return _named_test(spec, result)
+
+
+def _named_test(spec: MethodSpec, result: Result) -> Result:
+    """``result``, with a ``stopped_by`` where a method not ours claims ``CONVERGED``
+    and names no test: its message must not read as our test's ("projected gradient norm
+    below tolerance"), which did not decide (docs/solvers.md, "Whose test stopped the
+    run"); the harness's stationarity check then judges the point."""
+    if result.status is not Status.CONVERGED or result.stopped_by or is_ours(spec):
+        return result
+    return dataclasses.replace(
+        result, stopped_by=f"{spec.name}'s own stopping test, which it does not name")

@@ -15,9 +15,10 @@ Conventions:
       ``constraints`` (:class:`lienewton.solvers.constraints.Constraints`, set at
       construction); with m > 0 rows it is *constrained*, and steepest_descent, newton and
       bfgs solve it by the augmented Lagrangian (docs/solvers.md). It may then also offer
-      ``lagrangian_hess(x, mult, obj_factor=1.0) -> (f, g, c, Jc, H)`` and
-      ``fun_and_values(x) -> (f, c)``, each one pass where J and c share their work
-      (c may be anything where f is not finite). Unconstrained objectives omit them all.
+      ``lagrangian_hess(x, mult, obj_factor=1.0) -> (f, g, c, Jc, H)``,
+      ``fun_and_values(x) -> (f, c)`` and ``grad_and_jacobian(x) -> (f, g, c, Jc)``
+      (the IPOPT adapter's), each one pass where J and c share their work (c may be
+      anything where f is not finite). Unconstrained objectives omit them all.
 """
 
 from __future__ import annotations

@@ -206,6 +206,14 @@ def _ours(origin: str) -> bool:
     return origin == FALLBACK_ORIGIN or origin.split(" ")[0] == "lienewton"
 
 
+def is_ours(spec: MethodSpec) -> bool:
+    """True for one of lienewton's own methods: its origin is ours, or (a callable given
+    as the method) it is the function of one of our registered methods."""
+    if _ours(spec.origin):
+        return True
+    return any(s.fn is spec.fn and _ours(s.origin) for s in registry().working())
+
+
 def _load(ep: importlib.metadata.EntryPoint, origin: str) -> MethodEntry:
     """Import the entry point's object and make it a MethodSpec, or record why not."""
     try:

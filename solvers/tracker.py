@@ -199,6 +199,21 @@ class Tracker:
         f, g = self.problem.grad(x)
         return float(f), np.asarray(g, dtype=float)
 
+    def fun_and_values(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """(f, c) at x in the objective's one pass (``fun_and_values``): one call of fun."""
+        self.check_time()
+        self._nfev += 1
+        f, c = self.problem.fun_and_values(x)
+        return float(f), np.asarray(c, dtype=float)
+
+    def grad_and_jacobian(self, x: np.ndarray):
+        """(f, g, c, Jc) at x in the objective's one pass (``grad_and_jacobian``): one
+        gradient evaluation."""
+        self.check_time()
+        self._ngev += 1
+        f, g, c, Jc = self.problem.grad_and_jacobian(x)
+        return float(f), np.asarray(g, dtype=float), np.asarray(c, dtype=float), Jc
+
     def hess(self, x: np.ndarray, gauss_newton: bool = False) -> tuple[float, np.ndarray, Hessian]:
         """(f, g, H) at x; ``gauss_newton`` is passed on only when True."""
         self.check_time()

@@ -190,6 +190,13 @@ def check_constraint_derivatives(obj, x, rng, rtol=1e-6):
     f1, c1 = obj.fun_and_values(x)
     assert f1 == pytest.approx(obj.fun(x), rel=1e-14)
     assert_rel(c1, c, 1e-14, atol=1e-300, batched=False, what="c (J's pass)")
+    # and the IPOPT adapter's one first-order pass for ∇J and Jc
+    f2, g2, c2, J2 = obj.grad_and_jacobian(x)
+    fr, gr = obj.grad(x)
+    assert f2 == pytest.approx(fr, rel=1e-14)
+    assert_rel(g2, gr, 1e-13, atol=1e-300, batched=False, what="∇J (∇J's and Jc's pass)")
+    assert_rel(c2, c, 1e-14, atol=1e-300, batched=False, what="c (∇J's and Jc's pass)")
+    assert_rel(J2.toarray(), Jd, 1e-14, atol=1e-300, batched=False, what="Jc (one pass)")
     return c, Jd
 
 
@@ -400,8 +407,22 @@ def test_one_pass_of_cost_and_rows_where_the_loop_cannot_close(tmp_path):
     f, c = obj.fun_and_values(far)
     assert f == np.inf and c.shape == (obj.constraints.m,) and np.isnan(c).all()
     assert "loop" in obj.infeasible
+    f, g, c, Jc = obj.grad_and_jacobian(far)
+    assert f == np.inf and np.isnan(g).all() and np.isnan(c).all() and Jc.nnz == 0
     cart = build(load_problem("cartpole")).objective
     x = _x(cart, rng)
     f, c = cart.fun_and_values(x)
     assert f == pytest.approx(cart.fun(x), rel=1e-14)
     assert_rel(c, cart.constraints.values(x), 1e-14, atol=1e-300, batched=False, what="c")
+    # ∇J and Jc in one pass: the cart-pole's force rows share the cost's nodes; the
+    # acrobot's only rows (its limits off) are at the collocation points, a second pass
+    for o in (cart, build(load_problem("acrobot")).objective):
+        assert o.constraints.groups[0].on_cost is (o is cart)
+        x = _x(o, rng)
+        f, g, c, Jc = o.grad_and_jacobian(x)
+        fr, gr = o.grad(x)
+        cr, Jr = o.constraints.jacobian(x)
+        assert f == pytest.approx(fr, rel=1e-14)
+        assert_rel(g, gr, 1e-13, atol=1e-300, batched=False, what="∇J")
+        assert_rel(c, cr, 1e-14, atol=1e-300, batched=False, what="c")
+        assert_rel(Jc.toarray(), Jr.toarray(), 1e-14, atol=1e-300, batched=False, what="Jc")

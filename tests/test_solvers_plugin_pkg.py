@@ -27,6 +27,7 @@ from lienewton.harness.sweep import run as sweeps
 from lienewton.harness.validation.stationarity import measure
 from lienewton.models.errors import ProblemError
 from lienewton.models.problem import load_problem
+from lienewton.solvers import Status
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "tests" / "plugin_pkg"
@@ -88,6 +89,22 @@ def test_solve_runs_the_plugin_and_the_harness_checks_its_claim(capsys):
     code, out, _ = run(capsys, "solve", "two_link", "--solver", "example_powell")
     assert "harness check: ‖pg‖ " in out
     assert "NOT stationary: the method claims converged above the tolerance" in out
+    # its status line names the plugin's test, not ours, which did not decide
+    assert "converged (example_powell's own stopping test, which it does not name)" in out
+    assert "projected gradient norm below tolerance" not in out
+
+
+def test_a_converged_plugin_result_names_its_own_test_and_ours_keep_theirs():
+    obj = build(load_problem("two_link")).objective
+    r = solvers.minimize(obj, method="example_powell", xtol=1e-3)
+    assert r.success
+    assert r.stopped_by == "example_powell's own stopping test, which it does not name"
+    assert r.message.startswith(r.stopped_by) and r.ended_by == r.stopped_by
+    # our own method, by name or as the callable: our test's words
+    for method in ("newton", solvers.METHODS["newton"]):
+        r = solvers.minimize(obj, method=method)
+        assert r.success and r.stopped_by == ""
+        assert r.message == Status.CONVERGED.message
 
 
 def test_option_is_checked_against_the_methods_declared_options(capsys):

@@ -451,3 +451,60 @@ def test_ipopt_takes_the_one_pass_lagrangian_hessian_when_offered():
                                rtol=1e-9)  # fmt: skip
     assert all(h.violation is not None for h in fast.history)
     assert fast.nhev == slow.nhev  # one Hessian of the Lagrangian per iteration either way
+
+
+class CountingFused(WithoutLagrangianHess):
+    """The objective with all its one-pass methods, each call counted by name."""
+
+    def __init__(self, obj):
+        super().__init__(obj)
+        self.calls: dict[str, int] = {}
+
+    def _count(self, name):
+        self.calls[name] = self.calls.get(name, 0) + 1
+        return getattr(self.obj, name)
+
+    def fun(self, x):
+        return self._count("fun")(x)
+
+    def grad(self, x):
+        return self._count("grad")(x)
+
+    def hess(self, x, gauss_newton=False):
+        return self._count("hess")(x)
+
+    def fun_and_values(self, x):
+        return self._count("fun_and_values")(x)
+
+    def grad_and_jacobian(self, x):
+        return self._count("grad_and_jacobian")(x)
+
+    def lagrangian_hess(self, x, mult, obj_factor=1.0):
+        return self._count("lagrangian_hess")(x, mult, obj_factor)
+
+
+class OnlyLagrangianHess(WithoutLagrangianHess):
+    """The objective with ``lagrangian_hess`` but neither of the first-order one passes."""
+
+    def lagrangian_hess(self, x, mult, obj_factor=1.0):
+        return self.obj.lagrangian_hess(x, mult, obj_factor)
+
+
+def test_ipopt_takes_j_with_c_and_its_gradient_with_jc_in_one_pass_each():
+    """The cart-pole (force rows on the cost's nodes, passive rows at the collocation
+    points): IPOPT's objective and constraints at a point come from one
+    ``fun_and_values`` pass, its gradient and Jacobian from one ``grad_and_jacobian``
+    pass, and the run is the one of the separate passes, bit for bit, with the same
+    counts."""
+    obj = build(load_problem("cartpole")).objective
+    fused = CountingFused(obj)
+    fast = solvers.minimize(fused, "ipopt", tol=1e-8, max_iter=8)
+    slow = solvers.minimize(OnlyLagrangianHess(obj), "ipopt", tol=1e-8, max_iter=8)
+    assert fast.nit == slow.nit == 8
+    np.testing.assert_array_equal(fast.x, slow.x)
+    assert [h.fun for h in fast.history] == [h.fun for h in slow.history]
+    assert (fast.nfev, fast.ngev, fast.nhev) == (slow.nfev, slow.ngev, slow.nhev)
+    calls = fused.calls
+    assert not {"fun", "grad", "hess"} & set(calls), calls
+    assert calls["fun_and_values"] == fast.nfev and calls["grad_and_jacobian"] == fast.ngev
+    assert calls["lagrangian_hess"] == fast.nhev

@@ -113,10 +113,10 @@ def test_readme_acrobot_runs_as_written(tmp_path, capsys, monkeypatch):
     assert code == 0 and quoted in comment and quoted in out.splitlines()[-1]
 
     # The figures the text quotes are those of the commands, to the accuracy of the solve:
-    # 912 iterations of the augmented Lagrangian end at the stopping test (relative 1e-6),
-    # and their last bits differ across machines (J 28.2302138 where the text was written,
-    # 28.2302184 on a fresh clone), so J is compared to 1e-6 relative and the figures that
-    # follow from the plan to 1 %.
+    # 821 iterations of the augmented Lagrangian (912 when the text was first written) end
+    # at the stopping test (relative 1e-6), and their last bits can differ across machines
+    # (J 28.2302138 then, 28.2302184 on a fresh clone, 28.23021902 now), so J is compared to
+    # 1e-6 relative and the figures that follow from the plan to 1 %.
     code, out, comment, _ = outs["solve"]
     assert code == 0 and _line(out, "status:").split()[1] == "converged"
     assert comment.startswith("converged, J = "), comment

@@ -81,6 +81,19 @@ class PointCache:
             point = self._put(key, _Point(f, g, None if point is None else point.H))
         return point.f, point.g
 
+    def knows(self, x: np.ndarray, what: str = "f") -> bool:
+        """True if the cache holds ``what`` ("f", "g" or "H") at exactly x."""
+        point = self._points.get(np.ascontiguousarray(x, dtype=float).tobytes())
+        return point is not None and (what == "f" or getattr(point, what) is not None)
+
+    def put(self, x: np.ndarray, f: float, g: np.ndarray | None = None) -> None:
+        """Remember f (and ∇f) at x, evaluated elsewhere (an objective's fused pass)."""
+        key, point = self._get(x)
+        H = None if point is None else point.H
+        if g is None and point is not None:
+            g = point.g
+        self._put(key, _Point(float(f), g, H))
+
     def hess(self, x: np.ndarray) -> tuple[float, np.ndarray, Hessian]:
         """(f, ∇f, ∇²f) at x."""
         key, point = self._get(x)

@@ -6,7 +6,10 @@ IPOPT gets, through cyipopt's problem interface (``objective``, ``gradient``,
 * our J and exact ∇J, and our exact banded Hessian of the Lagrangian as a sparse lower
   triangle: σ∇²J + Σ λ_i ∇²c_i on the band |i − j| ≤ b (the objective's ``bandwidth``;
   the full lower triangle for a dense Hessian), in one ``lagrangian_hess`` pass when the
-  objective offers it, else ``hess`` plus ``constraints.hessian``;
+  objective offers it, else ``hess`` plus ``constraints.hessian``; likewise J with c at a
+  point in one ``fun_and_values`` pass and ∇J with the Jacobian in one
+  ``grad_and_jacobian`` pass (the same iterates as the separate passes, bit for bit:
+  tests/test_solvers_plugins.py; measured on the 128-span cart-pole: docs/solvers.md);
 * the box bounds as IPOPT's variable bounds, and for a constrained objective
   (:mod:`lienewton.solvers.constraints`) its rows lower ≤ c(x) ≤ upper as IPOPT's
   constraint bounds with the sparse Jacobian, each row's b + 1 entries in its window
@@ -216,6 +219,9 @@ class _Problem(cyipopt.Problem):
         self.n = int(problem.n)
         self.bandwidth = problem.bandwidth
         self.fast = cons is not None and hasattr(problem, "lagrangian_hess")
+        # J with c, and ∇J with Jc, each in one pass where the objective offers it
+        self.fused_values = cons is not None and hasattr(problem, "fun_and_values")
+        self.fused_first = cons is not None and hasattr(problem, "grad_and_jacobian")
         self.c_cache: dict[bytes, tuple[np.ndarray, Any]] = {}
         self.last = _Last(tracker.x0, math.nan, np.zeros(self.n))
         m = 0 if cons is None else int(cons.m)
@@ -231,6 +237,8 @@ class _Problem(cyipopt.Problem):
     # Evaluations (a non-finite value is an evaluation error: IPOPT shortens the step).
 
     def objective(self, x: np.ndarray) -> float:
+        if self.fused_values and not self.cache.knows(x):
+            self._values_pass(x)
         f = self.cache.fun(x)
         if not math.isfinite(f):
             raise cyipopt.CyIpoptEvaluationError()
@@ -238,15 +246,37 @@ class _Problem(cyipopt.Problem):
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         # Unconstrained, IPOPT asks for the Hessian at this point next: evaluate it now.
+        if self.fused_first and not self.cache.knows(x, "g"):
+            self._first_order_pass(x)
         f, g = self.cache.grad(x) if self.cons is not None else self.cache.hess(x)[:2]
         if not (math.isfinite(f) and np.isfinite(g).all()):
             raise cyipopt.CyIpoptEvaluationError()
         return g
 
+    def _values_pass(self, x: np.ndarray) -> None:
+        """J and c at x in one pass: J into the point cache, c into ``c_cache``."""
+        f, c = self.tracker.fun_and_values(np.array(x, dtype=float))
+        self.cache.put(x, f)
+        key = np.ascontiguousarray(x, dtype=float).tobytes()
+        if key not in self.c_cache:
+            self.c_cache = {key: (c, None)}
+
+    def _first_order_pass(self, x: np.ndarray) -> None:
+        """J, ∇J, c and Jc at x in one pass, into the point cache and ``c_cache``."""
+        f, g, c, Jc = self.tracker.grad_and_jacobian(np.array(x, dtype=float))
+        self.cache.put(x, f, g)
+        self.c_cache = {np.ascontiguousarray(x, dtype=float).tobytes(): (c, Jc)}
+
     def _c(self, x: np.ndarray, jacobian: bool) -> tuple[np.ndarray, Any]:
         key = np.ascontiguousarray(x, dtype=float).tobytes()
         got = self.c_cache.get(key)
         if got is None or (jacobian and got[1] is None):
+            if jacobian and self.fused_first and not self.cache.knows(x, "g"):
+                self._first_order_pass(x)
+                return self.c_cache[key]
+            if not jacobian and self.fused_values and not self.cache.knows(x):
+                self._values_pass(x)
+                return self.c_cache[key]
             self.tracker.check_time()
             assert self.cons is not None
             if jacobian:
@@ -315,6 +345,8 @@ class _Problem(cyipopt.Problem):
     def record(self, x: np.ndarray, lam: np.ndarray | None) -> Status | None:
         """Record x (with IPOPT's multipliers λ when constrained); the status that ends the
         run, or None."""
+        if self.fused_first and not self.cache.knows(x, "g"):  # x0: c and Jc with ∇J
+            self._first_order_pass(x)
         f, g = self.cache.grad(x)
         step = float(np.linalg.norm(x - self.last.x)) if self.tracker.history else 0.0
         if self.cons is None:
