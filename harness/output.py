@@ -29,6 +29,17 @@ import numpy as np
 from lienewton.solvers.result import Result
 
 SOLVE_SCHEMA = "lienewton.solve/2"  # /2 added the files' absolute paths and sha256 hashes
+# Every top-level key a ``solve --json`` record can hold (solve_record, source_files and the
+# command's "starts", "refinement" and "stationarity"): validate refuses any other, since an
+# edited record's extra key would otherwise be dropped without a word
+SOLVE_KEYS = frozenset({
+    "schema", "problem", "problem_file", "problem_sha256", "mjcf", "mjcf_sha256", "solver",
+    "converged", "status", "message", "iterations", "cost", "grad_norm", "wall_time_s",
+    "best_cost", "time_to_best_s", "evaluations", "active_bounds", "constraint_violation",
+    "outer_iterations", "multiplier_norm", "worst_constraint", "settings", "joint_names",
+    "units", "passive_joints", "t_f", "degree", "knots", "control_points", "fixed", "weights",
+    "quadrature", "starts", "refinement", "stationarity",
+})  # fmt: skip
 
 _UNITS = {"hinge": "rad", "slide": "m"}
 

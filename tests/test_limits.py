@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -30,6 +32,8 @@ from lienewton.models.errors import ProblemError
 from lienewton.models.mjcf import load_mjcf
 from lienewton.models.problem import load_problem, parse_problem, robot_problems
 from randmodels import tree_spec
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # -- against MuJoCo's actuator_force --------------------------------------------------
 
@@ -257,3 +261,36 @@ def test_urdf_velocity_limits_reach_the_model():
     assert any("panda_joint4' velocity in [-2.175, 2.175] rad/s" in cons.label(i)
                for i in range(cons.m))  # fmt: skip
     assert build(problem.replace(limits_joints="off")).objective.constraints is None
+
+
+def test_validate_follows_the_clampctrl_flag(tmp_path):
+    """With ``<flag clampctrl="disable"/>`` MuJoCo clamps no ctrl: the plan has no ctrl row
+    (above) and the replay's clamp check none either, so a plan beyond the ctrlrange that
+    MuJoCo applies as planned passes; with the flag on the same range is a hard row."""
+    from lienewton.harness.validation import validate
+    from lienewton.solvers import minimize
+
+    src = (ROOT / "models" / "two_link.xml").read_text()
+    limited = src.replace('<motor name="elbow" joint="elbow" gear="1"/>',
+                          '<motor name="elbow" joint="elbow" gear="1" ctrllimited="true" '
+                          'ctrlrange="-5 5"/>')  # fmt: skip
+    assert limited != src
+    off = limited.replace('<flag contact="disable"/>',
+                          '<flag contact="disable" clampctrl="disable"/>')  # fmt: skip
+    assert off != limited
+    toml = (ROOT / "models" / "two_link.toml").read_text()
+    for name, xml in (("off", off), ("on", limited)):
+        (tmp_path / f"{name}.xml").write_text(xml)
+        (tmp_path / f"{name}.toml").write_text(
+            toml.replace('mjcf = "two_link.xml"', f'mjcf = "{name}.xml"'))
+    built = build(load_problem(tmp_path / "off.toml"))
+    assert built.objective.constraints is None  # nothing to keep: MuJoCo clamps nothing
+    r = minimize(built.objective, method="newton")
+    elbow = built.objective.torques(r.x, built.objective.quad.t)[:, 1]
+    assert r.success and np.abs(elbow).max() > 5  # beyond the ctrlrange MuJoCo ignores
+    v = validate.validate(built, r.x)
+    assert v.clamps == () and v.verdict == "pass", v.verdict
+    on = build(load_problem(tmp_path / "on.toml")).objective
+    assert on.constraints is not None
+    assert {on.constraints.label(i).split(" at t")[0] for i in range(on.constraints.m)} == {
+        "actuator 'elbow' ctrl in [-5, 5]"}

@@ -21,7 +21,10 @@ from lienewton.harness.cli.app import main
 from lienewton.harness.validation import replay_model as RM
 from lienewton.harness.validation import validate as V
 from lienewton.models import load_mjcf
+from lienewton.models.errors import ProblemError
 from lienewton.models.problem import load_problem
+
+ROOT = Path(__file__).resolve().parents[1]
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 TWO_LINK_XML = (MODELS / "two_link.xml").read_text()
@@ -202,6 +205,27 @@ def test_cli_validate_json_passes_and_thresholds_override(tmp_path, capsys):
     assert "unknown; expected one of inverse_dynamics" in capsys.readouterr().err
     assert main(["validate", "two_link", "--threshold", "replay_error"]) == 2
     assert "expected NAME=NUMBER" in capsys.readouterr().err
+    # one name twice: refused, not the last one silently winning
+    assert main(["validate", "two_link", "--threshold", "replay_error=1",
+                 "--threshold", "replay_error=2"]) == 2  # fmt: skip
+    assert "--threshold: replay_error given twice; give each once" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, why", [
+    ("target_error", "has no [[target]], so no target_error criterion"),
+    ("constraint_violation", "has no hard limits or passive joints at the nodes"),
+    ("loop_residual", "has no loop_residual figure (not applicable to it)"),
+])  # fmt: skip
+def test_a_threshold_of_a_criterion_the_problem_has_not_is_refused(name, why, capsys):
+    """The two-link has no target, no node rows and no loop: a threshold for any of them
+    would be read by no criterion. The first two are refused before the solve."""
+    assert main(["validate", "two_link", "--threshold", f"{name}=1"]) == 2
+    out, err = capsys.readouterr()
+    assert f"threshold {name!r}: problem 'two_link' {why}" in err, err
+    assert ("iterations:" in out) is (name == "loop_residual")  # solved only for the last
+    built = build(load_problem("two_link"))
+    with pytest.raises(ProblemError, match=f"threshold {name!r}"):
+        V.validate(built, built.objective.x0, thresholds={name: 1.0})
 
 
 # -- a plan checked against a model it was not made for ----------------------------------------
@@ -431,3 +455,17 @@ def test_the_reductions_keep_a_non_finite_value():
     record = json.loads(json.dumps(v.to_json(), allow_nan=False))
     failed = {c["name"] for c in record["criteria"] if not c["passed"]}
     assert {"inverse_dynamics", "replay_error", "tracking_error"} <= failed
+
+
+def test_validate_of_a_problem_whose_solve_does_not_converge_exits_1(tmp_path, capsys):
+    """An infeasible problem (the two-link with ±1 N·m: gravity alone asks more) is not a
+    user error: `validate` exits 1 as `solve` does, naming the status, and replays nothing."""
+    toml = (ROOT / "models" / "two_link.toml").read_text()
+    path = tmp_path / "weak.toml"
+    model = ROOT / "models" / "two_link.xml"
+    path.write_text(toml.replace('mjcf = "two_link.xml"', f'mjcf = "{model}"')
+                    + "\n[limits.force]\nshoulder = 1.0\nelbow = 1.0\n")  # fmt: skip
+    assert main(["validate", str(path)]) == 1
+    out, err = capsys.readouterr()
+    assert "lienewton: two_link: newton did not converge (infeasible); nothing to validate" in err
+    assert "verdict" not in out

@@ -64,6 +64,9 @@ COMMAND_MODULES: dict[str, tuple[str, str]] = {
 # ``solve``, ``compare`` and ``validate`` warm up only what their one problem calls: its
 # ``build`` does (dynamics.warmup.kernels_for_structure), before any clock starts.
 KERNEL_COMMANDS = frozenset({"report", "paper", "sweep", "bench"})
+# Commands that never touch MuJoCo: they skip its import (and its warning handler, which
+# every other command routes to stderr instead of MUJOCO_LOG.TXT: cli.mujoco_messages).
+MUJOCO_FREE = frozenset({"solvers", "bench-history"})
 
 
 def load_command(name: str):
@@ -130,20 +133,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else ERROR_EXIT)
     # imported here: the command's own imports have been paid for by now
+    from lienewton.harness.cli import mujoco_messages
     from lienewton.models.errors import LieNewtonError
     from lienewton.solvers.errors import SolverError
 
     try:
+        if args.command not in MUJOCO_FREE:
+            mujoco_messages.route_warnings()
         if args.command in KERNEL_COMMANDS:
             from lienewton.dynamics import warmup
 
             warmup.warm_up()
-        return int(args.handler(args))
+        code = int(args.handler(args))
     except (LieNewtonError, SolverError) as exc:
+        mujoco_messages.drop()
         if args.debug:
             raise
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return ERROR_EXIT
+    mujoco_messages.flush()
+    return code
 
 
 if __name__ == "__main__":

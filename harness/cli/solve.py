@@ -45,7 +45,9 @@ _PROBLEM_ARGS = (
     arg("--criterion", choices=("relative", "absolute"),
         help="stopping criterion of --tol (default: absolute for the bundled paper problems, "
              "relative for any other problem file)"),
-    arg("--max-iter", type=int, metavar="N", help="iteration limit (default: the solver's)"),
+    arg("--max-iter", type=int, metavar="N",
+        help="iteration limit (default: the solver's); for a problem with constraints, the "
+             "limit of each augmented-Lagrangian subproblem (the outer loop has max_outer)"),
     OPTION_ARG,
 )  # fmt: skip
 

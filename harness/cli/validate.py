@@ -22,7 +22,7 @@ from pathlib import Path
 from lienewton import solvers
 from lienewton.dynamics.build import build
 from lienewton.harness import output
-from lienewton.harness.cli.common import NOT_CONVERGED_EXIT, UsageError, arg, command
+from lienewton.harness.cli.common import NOT_CONVERGED_EXIT, PROG, UsageError, arg, command
 from lienewton.harness.tolerance import default_tolerance
 from lienewton.models import problem as problems
 from lienewton.models.errors import LieNewtonError
@@ -54,7 +54,8 @@ from lienewton.models.errors import LieNewtonError
         help="print one JSON object (schema lienewton.validate/1) on stdout, nothing else"),
 )  # fmt: skip
 def _validate(args: argparse.Namespace) -> int:
-    """Exit 0 on a PASS verdict, 1 on FAIL (NOT_CONVERGED_EXIT), 2 on a user error."""
+    """Exit 0 on a PASS verdict, 1 on FAIL or a problem whose solve does not converge
+    (NOT_CONVERGED_EXIT), 2 on a user error."""
     from lienewton.harness.validation import bounds
     from lienewton.harness.validation import validate as validation
     from lienewton.harness.validation.record import plan_from_record
@@ -66,6 +67,8 @@ def _validate(args: argparse.Namespace) -> int:
     thresholds = {}
     for item in args.threshold:
         name, sep, value = item.partition("=")
+        if name.strip() in thresholds:
+            raise UsageError(f"--threshold: {name.strip()} given twice; give each once")
         try:
             thresholds[name.strip()] = float(value)
         except ValueError:
@@ -90,16 +93,20 @@ def _validate(args: argparse.Namespace) -> int:
             built = build(problem)
             if args.timestep is not None:  # before the solve, not after it
                 bounds.check_replay(built.objective.spline.t_f, args.timestep)
+            try:
+                validation.check_applicable(built, thresholds)
+            except LieNewtonError as e:
+                raise UsageError(f"--threshold: {e}") from None
             # (build warmed up the kernels the solve calls) the problem's own stopping test,
             # as `solve PROBLEM` uses it
             criterion, tol = default_tolerance(problem, None, None)
             result = solvers.minimize(built.objective, method="newton", tol=tol,
                                       criterion=criterion)  # fmt: skip
             print(output.format_result(built.problem.name, "newton", result, tol=tol))
-            if not result.success:
-                raise UsageError(
-                    f"{built.problem.name}: newton did not converge; nothing to validate"
-                )
+            if not result.success:  # a run that does not converge exits 1, as `solve`'s
+                print(f"{PROG}: {built.problem.name}: newton did not converge "
+                      f"({result.status.name.lower()}); nothing to validate", file=sys.stderr)
+                return NOT_CONVERGED_EXIT
             x = result.x
         v = validation.validate(built, x, args.timestep, torque_hold=args.torque_hold,
                                 window=args.window, thresholds=thresholds,

@@ -119,12 +119,13 @@ def check_target(folder: Path, force: bool, fixed: Iterable[str]) -> None:
         ReportFolderError: not a folder, the working directory or above it, files in the
             way that no manifest lists, or not writable.
     """
+    if folder.exists() and not folder.is_dir():  # --force never replaces a file
+        raise ReportExistsError(f"report folder {folder} exists and is not a folder; expected "
+                                "a folder (or a path that does not exist yet)")  # fmt: skip
     if folder.exists() and not force:
         raise ReportExistsError(
             f"report folder {folder} already exists; use --force (force=True) to overwrite it"
         )
-    if folder.exists() and not folder.is_dir():
-        raise ReportExistsError(f"report folder {folder} exists and is not a folder")
     cwd = Path.cwd().resolve()
     if folder == cwd or folder in cwd.parents or folder == folder.parent:
         raise ReportFolderError(

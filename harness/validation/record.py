@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from lienewton.harness.output import SOLVE_SCHEMA, file_sha256
+from lienewton.harness.output import SOLVE_KEYS, SOLVE_SCHEMA, file_sha256
 from lienewton.models.errors import LieNewtonError
 from lienewton.models.problem import MAX_CONTROL_POINTS
 
@@ -217,6 +217,10 @@ def check_record(path: str | Path, data: dict[str, Any]) -> Record:
         )
     if schema != SOLVE_SCHEMA:
         raise _error(path, "schema", schema, f"{SOLVE_SCHEMA!r} (a `solve --json` record)")
+    unknown = sorted(set(data) - SOLVE_KEYS)
+    if unknown:
+        raise RecordError(f"{path}: key {unknown[0]!r}: not a key of {SOLVE_SCHEMA} records; "
+                          "expected only the keys `solve --json` writes (an edited record?)")
     names = _get(path, data, "joint_names")
     if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
         raise _error(path, "joint_names", names, "a non-empty list of joint names")

@@ -267,9 +267,11 @@ def force_law(built, m: mujoco.MjModel) -> ForceLaw:
             )
     bias = m.actuator_biasprm[:, :3].copy()
     bias[m.actuator_biastype == int(mujoco.mjtBias.mjBIAS_NONE)] = 0.0
+    # <flag clampctrl="disable"/>: MuJoCo clamps no ctrl at all, as the plan's limits know
+    clamp = not int(m.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL)
     return ForceLaw(
         names, m.actuator_gainprm[:, 0].copy(), bias,
-        m.actuator_ctrllimited.astype(bool), m.actuator_ctrlrange.copy(),
+        m.actuator_ctrllimited.astype(bool) & clamp, m.actuator_ctrlrange.copy(),
         m.actuator_forcelimited.astype(bool), m.actuator_forcerange.copy(),
     )  # fmt: skip
 

@@ -703,6 +703,35 @@ def check_thresholds(thresholds: dict[str, float] | None) -> dict[str, float]:
     return out
 
 
+def check_applicable(built, thresholds: dict[str, float] | None) -> None:
+    """Refuse a threshold of a criterion the problem cannot have (ProblemError), before any
+    solve or replay: ``target_error`` without a ``[[target]]``, ``constraint_violation``
+    without node rows (limits or passive joints). A threshold that no criterion reads would
+    otherwise be dropped without a word. The rest are checked once the figures exist."""
+    cons = getattr(built.objective, "constraints", None)
+    absent = {
+        "target_error": (cons is None or not cons.target_list, "no [[target]]"),
+        "constraint_violation": (cons is None or not cons.node_rows,
+                                 "no hard limits or passive joints at the nodes"),
+    }  # fmt: skip
+    for name in thresholds or {}:
+        if name in absent and absent[name][0]:
+            raise ProblemError(f"threshold {name!r}: problem {built.problem.name!r} has "
+                               f"{absent[name][1]}, so no {name} criterion; expected a "
+                               "threshold of a criterion it has")  # fmt: skip
+
+
+def _unused(thresholds: dict[str, float] | None, figures: dict, name: str) -> None:
+    """Refuse a threshold whose criterion the run had no figure for (after the replays:
+    ``loop_residual`` of a model without equality rows, ``tracking_error`` without the
+    tracking replay)."""
+    for key in thresholds or {}:
+        if figures.get(key, 0.0) is None:
+            raise ProblemError(f"threshold {key!r}: problem {name!r} has no {key} figure "
+                               "(not applicable to it); expected a threshold of a criterion "
+                               "it has")  # fmt: skip
+
+
 def _criteria(v: dict, th: dict[str, float]) -> tuple[list[Criterion], str]:
     """The verdict's criteria (:data:`CRITERIA`) from the figures ``v`` (name -> value,
     None or absent when not applicable) and the thresholds, and which replay decided.
@@ -751,6 +780,7 @@ def validate(
         tracking: run the tracking replay (the trackability criterion).
     """
     th = check_thresholds(thresholds)
+    check_applicable(built, thresholds)
     if timestep is not None and not timestep > 0:
         raise ProblemError(f"timestep: got {timestep!r}, expected a positive time in s")
     obj = built.objective
@@ -810,6 +840,7 @@ def validate(
     figures["constraint_violation"] = None if check is None else check.relative
     targets = cc.target_checks(built, x, m, run, decided, rt)
     figures["target_error"] = _worst(t.worst() for t in targets) if targets else None
+    _unused(thresholds, figures, built.problem.name)
     criteria, decided = _criteria(figures, th)
     names = tuple(built.model.joint_names)
     return Validation(

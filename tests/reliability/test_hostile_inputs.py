@@ -191,6 +191,9 @@ RECORD_CASES = {
                    ["key 'quadrature.points_per_span': got 4, expected 10"]),
     "mjcf elsewhere": (lambda r: json.dumps(_tampered(r, "mjcf", "/nonexistent/arm.xml")),
                        ["key 'mjcf': the problem now names"]),
+    "an unknown key": (lambda r: json.dumps({**r, "foo": 1}),
+                       ["key 'foo': not a key of lienewton.solve/2 records",
+                        "(an edited record?)"]),
 }  # fmt: skip
 
 
@@ -762,6 +765,18 @@ def test_a_read_only_out_is_refused_before_any_solve(tmp_path, capsys):
     code, stdout, err = run(capsys, "report", "two_link", "--solvers", "newton", "--out", out)
     one_line(code, err, f"report folder {out}", "expected a writable folder")
     assert "converged" not in stdout  # nothing was solved
+
+
+@pytest.mark.parametrize("force", [(), ("--force",)])
+def test_an_out_that_is_a_file_is_refused_as_a_file_with_or_without_force(tmp_path, capsys,
+                                                                          force):  # fmt: skip
+    """Not "use --force", which could never replace a file with a folder."""
+    out = tmp_path / "afile"
+    out.write_text("mine")
+    code, stdout, err = run(capsys, "report", "two_link", "--solvers", "newton", "--out", out,
+                            *force)  # fmt: skip
+    one_line(code, err, f"report folder {out} exists and is not a folder; expected a folder")
+    assert "--force" not in err and out.read_text() == "mine" and "converged" not in stdout
 
 
 def test_out_through_dotdot_leaves_no_stray_folder(tmp_path, capsys, monkeypatch):
