@@ -105,7 +105,10 @@ and modalgconst.f90, for the rules marked ALGENCAN):
   random feasible QP with a nearly singular equality block for infeasible) and the loop
   goes on with the stall count reset. ALGENCAN's absolute test "violation > √ctol and
   ‖∇φ‖ ≤ tol^1.5" has units that do not fit rows in their own units. Also INFEASIBLE: ρ
-  would exceed ``rho_max`` (1e20, ALGENCAN's rhomax) while infeasible. The reported x is
+  would exceed ``rho_max`` (1e20, ALGENCAN's rhomax) while infeasible, after a solved
+  subproblem; after one cut at ``max_iter`` it is MAX_ITER instead (a subproblem of one
+  Newton step each let ρ climb to 1e20 on the feasible 8-span cart-pole, which is no sign
+  of infeasibility). The reported x is
   the iterate of smallest violation; ``detail`` names its worst row. The restoration's
   evaluations count in ``nfev``, ``ngev``, ``nhev`` and ``nfact`` as the subproblems' do
   (φ's values, gradients and Hessians are the rows' and cost as much as the objective's),
@@ -191,6 +194,7 @@ from lienewton.solvers.errors import SolverError
 from lienewton.solvers.kkt_newton import START_MAX_ITER, Accelerated, Step, kkt_measures
 from lienewton.solvers.kkt_newton import accelerate as kkt_newton
 from lienewton.solvers.objective import Hessian, Objective
+from lienewton.solvers.options_check import Count, Flag, Real, RealArray, check_options
 from lienewton.solvers.result import IterationRecord, Result, Status
 from lienewton.solvers.tracker import Callback, check_settings, start_point
 
@@ -227,6 +231,23 @@ FIRST_MAX_ITER = 10
 # ``solve(subproblem, x0, tol, max_time, callback, *, criterion_k, max_iter_k) -> Result``
 # (module docstring; built by lienewton.solvers.method).
 InnerSolve = Callable[..., Result]
+
+
+# ρ|g| past this is not formed (:func:`_reach`): a quarter of the largest double, so that
+# μ + ρg cannot overflow while μ is at most half of it.
+_REACH = 0.25 * float(np.finfo(float).max)
+
+
+def _reach(mu: np.ndarray, rho: float | np.ndarray, g: np.ndarray) -> np.ndarray:
+    """μ + ρg, a side's multiplier before its max(0, ·), without overflow.
+
+    A side whose slack −g is so large that ρ|g| would pass :data:`_REACH` (a bound near the
+    float limit, e.g. a limit of 1e300 given for "no limit") gets −inf: it is inactive,
+    as μ + ρg would be (μ ≤ _REACH/2 there), and the product that could overflow to −inf
+    is not formed. Every other side's value is μ + ρg as computed before, bit for bit.
+    """
+    far = (g < 0) & (mu <= 0.5 * _REACH) & (-g > _REACH / np.maximum(rho, 1.0))
+    return np.where(far, -np.inf, mu + rho * np.where(far, 0.0, g))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -268,14 +289,17 @@ def penalty(
     h = np.where(sides.eq, c - sides.upper0, 0.0)
     g_up = np.where(sides.up, c - sides.upper0, 0.0)
     g_lo = np.where(sides.lo, sides.lower0 - c, 0.0)
-    t_up = np.where(sides.up, mu_up + rho * g_up, 0.0)
-    t_lo = np.where(sides.lo, mu_lo + rho * g_lo, 0.0)
+    t_up = np.where(sides.up, _reach(mu_up, rho, g_up), 0.0)
+    t_lo = np.where(sides.lo, _reach(mu_lo, rho, g_lo), 0.0)
     on_up, on_lo = t_up > 0, t_lo > 0
     # y (λ + ½ρy) where the side is active, −λ²/(2ρ) where not: no cancellation for large ρ.
+    # y is zeroed on the inactive sides first: np.where forms both branches, and ρy² of a
+    # slack near the float limit (a bound of 1e300) overflowed in the branch not taken.
+    y_up, y_lo = np.where(on_up, g_up, 0.0), np.where(on_lo, g_lo, 0.0)
     value = float(
         np.sum(h * (lam + 0.5 * rho * h))
-        + np.sum(np.where(on_up, g_up * (mu_up + 0.5 * rho * g_up), -(mu_up**2) / (2 * rho)))
-        + np.sum(np.where(on_lo, g_lo * (mu_lo + 0.5 * rho * g_lo), -(mu_lo**2) / (2 * rho)))
+        + np.sum(np.where(on_up, y_up * (mu_up + 0.5 * rho * y_up), -(mu_up**2) / (2 * rho)))
+        + np.sum(np.where(on_lo, y_lo * (mu_lo + 0.5 * rho * y_lo), -(mu_lo**2) / (2 * rho)))
     )
     new_up, new_lo = np.maximum(t_up, 0.0), np.maximum(t_lo, 0.0)
     psi = np.where(sides.eq, lam + rho * h, 0.0) + new_up - new_lo
@@ -754,7 +778,9 @@ def measure(sub: Subproblem, point: Point, x: np.ndarray, box: Box, outer: int,
                         sub.lam, sub.mu_up, sub.mu_lo, math.nan, math.nan, elapsed)  # fmt: skip
     p = sub.penalty(c)
     rho, sc = sub.rho_rows, sub.scaling.sc
-    lam_new = np.where(sides.eq, sub.lam + rho * (c - sides.upper0), 0.0)
+    # the equalities' h only: ρ times an inequality's slack (a bound of 1e300) can overflow
+    h_eq = np.where(sides.eq, c - sides.upper0, 0.0)
+    lam_new = np.where(sides.eq, sub.lam + rho * h_eq, 0.0)
     grad = point.g + rmatvec(point.Jc, p.psi)
     stationarity = float(np.linalg.norm(box.projected_gradient(x, grad)))
     rows = violation(c, sides.lower, sides.upper)
@@ -770,7 +796,7 @@ def measure(sub: Subproblem, point: Point, x: np.ndarray, box: Box, outer: int,
     # the scaled rows: sc_i max(g_i, −μ̄_i/(ρ w_i)) (μ̃/ρ̃ = sc μ/(ρ w) in our units).
     v_up = sc * np.where(sides.up, np.maximum(c - sides.upper0, -sub.mu_up / rho), 0.0)
     v_lo = sc * np.where(sides.lo, np.maximum(sides.lower0 - c, -sub.mu_lo / rho), 0.0)
-    h = sc * np.where(sides.eq, c - sides.upper0, 0.0)
+    h = sc * h_eq
     V = float(max(np.abs(h).max(initial=0.0), np.abs(v_up).max(initial=0.0),
                   np.abs(v_lo).max(initial=0.0)))  # fmt: skip
     v = signed_violation(c, sides.lower, sides.upper)
@@ -932,25 +958,30 @@ class _Log:
         return self.stop
 
 
-def _check_options(ctol, max_outer, rho0, rho_growth, rho_ratio, rho_max, multiplier_bound):
-    if not ctol > 0:
-        raise SolverError(f"ctol must be positive, got {ctol}")
-    if int(max_outer) != max_outer or max_outer < 1:
-        raise SolverError(f"max_outer must be a positive integer, got {max_outer}")
-    if rho0 is not None and not (math.isfinite(rho0) and rho0 > 0):
-        raise SolverError(f"rho0 must be positive and finite, got {rho0}")
-    if not rho_growth > 1:
-        raise SolverError(f"rho_growth must be > 1, got {rho_growth}")
-    if not 0 < rho_ratio < 1:
-        raise SolverError(f"rho_ratio must be in (0, 1), got {rho_ratio}")
-    if not rho_max > 0:
-        raise SolverError(f"rho_max must be positive, got {rho_max}")
-    if not multiplier_bound > 0:
-        raise SolverError(f"multiplier_bound must be positive, got {multiplier_bound}")
+# The options' valid values (lienewton.solvers.options_check; the method factory checks
+# them for every method that takes constraints). Tolerances, penalties and the multiplier
+# bound are positive and finite (an infinite rho_max would let ρ overflow to inf); ρ
+# must grow by a factor > 1 and the violation must fall by a factor in (0, 1); a ρ0
+# above rho_max would be past the cap before the first subproblem. multipliers0's shape
+# (m,) is checked once the rows are known (:func:`_initial_multipliers`).
+AL_RULES = {
+    "ctol": Real(0),
+    "max_outer": Count(1),
+    "rho0": Real(0, "rho_max", closed_high=True, optional=True),
+    "rho_growth": Real(1),
+    "rho_ratio": Real(0, 1),
+    "rho_max": Real(0),
+    "multiplier_bound": Real(0),
+    "multipliers0": RealArray("an array of finite real numbers, one per constraint row, "
+                              "or None"),
+    "scaling": Flag(),
+    "accelerate": Flag(optional=True),
+    "warm_start": Flag(),
+}
 
 
 def _initial_multipliers(
-    sides: RowSides, multipliers0: np.ndarray | None, bound: float
+    sides: RowSides, multipliers0: np.ndarray | None, bound: float, method: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     m = sides.m
     if multipliers0 is None:
@@ -958,7 +989,8 @@ def _initial_multipliers(
         return z, z.copy(), z.copy()
     lam0 = np.asarray(multipliers0, dtype=float).reshape(-1)
     if lam0.shape != (m,) or not np.isfinite(lam0).all():
-        raise SolverError(f"multipliers0 must be finite with shape ({m},), got {lam0.shape}")
+        raise SolverError(f"method {method!r}: multipliers0 must be finite with shape ({m},) "
+                          f"(one per constraint row), got shape {lam0.shape}")  # fmt: skip
     lam = np.clip(np.where(sides.eq, lam0, 0.0), -bound, bound)
     mu_up = np.clip(np.where(sides.up, np.maximum(lam0, 0.0), 0.0), 0.0, bound)
     mu_lo = np.clip(np.where(sides.lo, np.maximum(-lam0, 0.0), 0.0), 0.0, bound)
@@ -1029,7 +1061,10 @@ def augmented_lagrangian(
     """
     start = time.perf_counter()
     check_settings(tol, 0, criterion)
-    _check_options(ctol, max_outer, rho0, rho_growth, rho_ratio, rho_max, multiplier_bound)
+    check_options(method, AL_RULES, dict(
+        ctol=ctol, max_outer=max_outer, rho0=rho0, rho_growth=rho_growth, rho_ratio=rho_ratio,
+        rho_max=rho_max, multiplier_bound=multiplier_bound, multipliers0=multipliers0,
+        scaling=scaling, accelerate=accelerate, warm_start=warm_start))  # fmt: skip
     cons = constraints_of(problem)
     if cons is None:
         raise SolverError("augmented_lagrangian needs an objective with constraints (m > 0)")
@@ -1062,7 +1097,7 @@ def augmented_lagrangian(
     c_start = np.asarray(c_start, dtype=float)
     scale_rows = Scaling.at(g0, Jc_start) if scaling else Scaling.none(sides.m)
     rho = initial_penalty(f0, c_start, sides, scale_rows) if rho0 is None else float(rho0)
-    lam, mu_up, mu_lo = _initial_multipliers(sides, multipliers0, multiplier_bound)
+    lam, mu_up, mu_lo = _initial_multipliers(sides, multipliers0, multiplier_bound, method)
     eps = max(tol, math.sqrt(tol))
 
     log = _Log(start, callback)
@@ -1160,7 +1195,8 @@ def augmented_lagrangian(
             # steps are in the history (as outer iteration 0).
             log.logged_start = True
             x, f0, f_start = acc.x.copy(), acc.f, acc.f
-            lam, mu_up, mu_lo = _initial_multipliers(sides, acc.multipliers, multiplier_bound)
+            lam, mu_up, mu_lo = _initial_multipliers(sides, acc.multipliers, multiplier_bound,
+                                                       method)  # fmt: skip
     outer = 0
     for outer in range(1, int(max_outer) + 1):
         elapsed = time.perf_counter() - start
@@ -1349,9 +1385,15 @@ def augmented_lagrangian(
         if increase:
             rho = max(rho * rho_growth, rho_c)
             if rho > rho_max:
-                if snap.violation > ctol:
+                if snap.violation > ctol and solved:
                     status = Status.INFEASIBLE
                     detail = f"the penalty would exceed rho_max = {rho_max:.1e}"
+                    break
+                if snap.violation > ctol:  # subproblems cut short show no infeasibility
+                    status = Status.MAX_ITER
+                    detail = (f"the penalty would exceed rho_max = {rho_max:.1e} with the "
+                              f"subproblem ended at its iteration limit ({inner.nit} "
+                              "iterations): not shown infeasible; raise max_iter")
                     break
                 rho = rho_max
         # Step 4: safeguarded multipliers for the next subproblem.

@@ -48,9 +48,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from lienewton.solvers.errors import SolverError
-from lienewton.solvers.line_search import armijo_step, strong_wolfe
+from lienewton.solvers.bounds import EPS_ACTIVE_RULES
+from lienewton.solvers.line_search import ARMIJO_RULES, WOLFE_RULES, armijo_step, strong_wolfe
 from lienewton.solvers.method import make_method
+from lienewton.solvers.options_check import Choice
 from lienewton.solvers.result import Result, Status
 from lienewton.solvers.tracker import Tracker
 
@@ -117,10 +118,9 @@ def run_bfgs(
 ) -> Result:
     """The BFGS iteration on a prepared :class:`Tracker`.
 
-    Its keyword arguments are the method's options (:data:`SPEC`).
+    Its keyword arguments are the method's options (:data:`SPEC`), checked against
+    :data:`RULES` by the method's function before the run.
     """
-    if initial_step not in INITIAL_STEPS:
-        raise SolverError(f"initial_step must be one of {INITIAL_STEPS}, got {initial_step!r}")
     box = tracker.box
     n = int(tracker.problem.n)
     x = tracker.x0
@@ -212,9 +212,19 @@ def run_bfgs(
         x, f, g = x_new, f_new, g_new
 
 
+# The options' valid values (lienewton.solvers.options_check), shared by fd_bfgs: both
+# searches' constants, 0 < c1 < c2 < 1 for the Wolfe search.
+RULES = {
+    **EPS_ACTIVE_RULES,
+    **ARMIJO_RULES,
+    **WOLFE_RULES,
+    "initial_step": Choice(INITIAL_STEPS),
+}
+
 SPEC = make_method(
     "bfgs",
     run_bfgs,
+    rules=RULES,
     max_iter=None,
     supports={"bounds", "constraints", "gradient"},
     needs={"fun", "grad"},

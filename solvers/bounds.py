@@ -19,11 +19,16 @@ import dataclasses
 import numpy as np
 
 from lienewton.solvers.errors import SolverError
+from lienewton.solvers.options_check import Real
 
 # A variable within this relative distance of a bound at the end of a run is reported as
 # active. The projection puts variables exactly on their bounds; the slack only absorbs the
 # rounding of steps that stop at a bound without being projected (a capped Wolfe step).
 _ACTIVE_RTOL = 1e-12
+
+# The methods' option ε0 (lienewton.solvers.options_check): Bertsekas' convergence proof
+# needs ε0 > 0; a negative one would empty A of variables sitting on their bounds.
+EPS_ACTIVE_RULES = {"eps_active": Real(0)}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,13 +6,14 @@ gradient approximated by central differences of ``fun``
 
 from __future__ import annotations
 
-from lienewton.solvers.bfgs import run_bfgs
+from lienewton.solvers.bfgs import RULES, run_bfgs
 from lienewton.solvers.fd_newton import function_differences
 from lienewton.solvers.method import make_method
 
 SPEC = make_method(
     "fd_bfgs",
     run_bfgs,
+    rules=RULES,
     max_iter=None,
     supports={"bounds", "fun_only"},
     needs={"fun"},

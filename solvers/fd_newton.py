@@ -17,10 +17,12 @@ Lagrangian, which is not the foil the paper argues about).
 
 from __future__ import annotations
 
-from lienewton.solvers.finite_difference import FiniteDifferenceObjective
+from lienewton.solvers.finite_difference import HESSIAN_MODES, FiniteDifferenceObjective
 from lienewton.solvers.method import Prepared, make_method
+from lienewton.solvers.newton import RULES as NEWTON_RULES
 from lienewton.solvers.newton import run_newton
 from lienewton.solvers.objective import Objective
+from lienewton.solvers.options_check import Choice
 
 
 def counted(fd: FiniteDifferenceObjective) -> Prepared:
@@ -47,6 +49,7 @@ def function_differences(problem: Objective) -> Prepared:
 SPEC = make_method(
     "fd_newton",
     run_newton,
+    rules={**NEWTON_RULES, "hessian": Choice(HESSIAN_MODES)},
     max_iter=200,
     supports={"bounds", "banded_hessian", "gradient"},
     needs={"fun", "grad"},
@@ -70,6 +73,7 @@ fd_newton = SPEC.fn
 SPEC_F = make_method(
     "fd_newton_f",
     run_newton,
+    rules=NEWTON_RULES,
     max_iter=200,
     supports={"bounds", "fun_only"},
     needs={"fun"},

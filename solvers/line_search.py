@@ -20,7 +20,16 @@ from typing import Any, Protocol
 import numpy as np
 
 from lienewton.solvers.bounds import Box
+from lienewton.solvers.options_check import Count, Real
 from lienewton.solvers.result import Status
+
+# The searches' options as the methods expose them (lienewton.solvers.options_check):
+# Armijo's c1 in (0, 1); a backtracking factor in (0, 1) (at or below 0.1 the quadratic
+# step's safeguard [0.1α, shrink·α] leaves only shrink·α: every reduction is by exactly
+# ``shrink``); at least one reduction. Wolfe's 0 < c1 < c2 < 1 (N&W eq. 3.7): the methods
+# with both searches add WOLFE_RULES.
+ARMIJO_RULES = {"c1": Real(0, 1), "shrink": Real(0, 1), "max_backtracks": Count(1)}
+WOLFE_RULES = {"c1": Real(0, "c2"), "c2": Real("c1", 1), "max_wolfe_evals": Count(1)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,7 +108,8 @@ def armijo_arc(
         active: ε-active set, shape (N,) bool.
         alpha0: First trial step (1.0 = the full Newton step).
         c1: Sufficient-decrease constant.
-        shrink: Largest backtracking factor, in (0.1, 1).
+        shrink: Largest backtracking factor, in (0, 1) (at or below 0.1 every reduction
+            is by exactly ``shrink``).
         max_backtracks: Give up after this many reductions.
     """
     free = ~active

@@ -12,7 +12,9 @@ once, there), and calls :func:`make_method`. That returns the method's
 with the loop's options (and those of ``prepare``, and the augmented-Lagrangian options
 for a method that supports constraints) in its signature. The function
 
-* refuses an unknown option with :class:`~lienewton.solvers.errors.SolverError`;
+* refuses an unknown option with :class:`~lienewton.solvers.errors.SolverError`, and
+  checks every option's value (given or default) against the rule the method module
+  declares for it (:mod:`lienewton.solvers.options_check`), before anything is evaluated;
 * optionally wraps the problem first (``prepare``, e.g. the finite-difference objective
   of the foils, whose call counters and budget check the tracker then uses);
 * builds the Tracker with the common keywords and runs the loop under
@@ -31,15 +33,16 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, TextIO
 
 import numpy as np
 
-from lienewton.solvers.augmented_lagrangian import augmented_lagrangian
+from lienewton.solvers.augmented_lagrangian import AL_RULES, augmented_lagrangian
 from lienewton.solvers.constraints import is_constrained
 from lienewton.solvers.errors import SolverError
 from lienewton.solvers.objective import Objective
+from lienewton.solvers.options_check import Rule, check_options, missing_rules
 from lienewton.solvers.registry import COMMON, MethodSpec, check_supports
 from lienewton.solvers.result import Result
 from lienewton.solvers.tracker import Callback, Tracker, check_settings
@@ -134,6 +137,7 @@ def make_method(
     name: str,
     loop: Callable[..., Result],
     *,
+    rules: Mapping[str, Rule],
     max_iter: int | None,
     supports: Iterable[str],
     needs: Iterable[str],
@@ -147,6 +151,8 @@ def make_method(
         name: Registry name, stored in every result.
         loop: ``loop(tracker, **options) -> Result``; its keyword-only parameters with
             defaults are the method's options.
+        rules: Each option's valid values (:mod:`lienewton.solvers.options_check`), for
+            the loop's and ``prepare``'s options; the augmented Lagrangian's are added.
         max_iter: Default iteration limit; None for 200·N.
         supports: Capabilities (:data:`lienewton.solvers.registry.SUPPORTS`);
             "constraints" adds the augmented-Lagrangian dispatch and its options,
@@ -170,6 +176,11 @@ def make_method(
         raise SolverError(f"method {name!r}: option(s) {sorted(clash)} declared twice")
     accepted = {**own, **prep, **al}
     valid = ", ".join(sorted(set(accepted) - COMMON))
+    checks = {**rules, **AL_RULES} if constrained else dict(rules)
+    unchecked = missing_rules(checks, accepted)
+    if unchecked:  # every option is checked: a new one must come with its rule
+        raise SolverError(f"method {name!r}: option(s) {unchecked} have no value rule")
+    checks = {k: checks[k] for k in accepted}
 
     def fn(
         problem: Objective,
@@ -189,6 +200,9 @@ def make_method(
                 f"unknown option(s) {', '.join(sorted(unknown))} for method {name!r}; "
                 f"valid: {valid}"
             )
+        # The augmented Lagrangian's options too, constrained problem or not: one set of
+        # options for a sweep is refused the same everywhere, not ignored where unused.
+        check_options(name, checks, {**accepted, **options}, given=options)
         loop_kw = {k: v for k, v in options.items() if k in own}
         prep_kw = {k: v for k, v in options.items() if k in prep}
         iters = PER_PARAMETER * int(problem.n) if max_iter is None else max_iter

@@ -35,11 +35,12 @@ import numpy as np
 import scipy.linalg
 
 from lienewton.solvers.banded import BandedCholesky, BandedHessian
-from lienewton.solvers.bounds import Box
+from lienewton.solvers.bounds import EPS_ACTIVE_RULES, Box
 from lienewton.solvers.errors import SolverError
-from lienewton.solvers.line_search import armijo_step
+from lienewton.solvers.line_search import ARMIJO_RULES, armijo_step
 from lienewton.solvers.method import make_method
 from lienewton.solvers.objective import Hessian
+from lienewton.solvers.options_check import Flag, Real
 from lienewton.solvers.result import Result, Status
 from lienewton.solvers.tracker import Tracker, all_finite
 
@@ -163,12 +164,9 @@ def run_newton(
 ) -> Result:
     """The projected modified-Newton iteration on a prepared :class:`Tracker`.
 
-    Its keyword arguments are the method's options (:data:`SPEC`, :func:`newton`).
+    Its keyword arguments are the method's options (:data:`SPEC`, :func:`newton`), checked
+    against :data:`RULES` by the method's function before the run.
     """
-    if not (beta > 0 and mu_growth > 1 and mu_decay >= 1):
-        raise SolverError(
-            f"need beta > 0, mu_growth > 1, mu_decay >= 1; got {beta}, {mu_growth}, {mu_decay}"
-        )
     box: Box = tracker.box
     n, bandwidth = int(tracker.problem.n), tracker.problem.bandwidth
     x = tracker.x0
@@ -205,9 +203,24 @@ def run_newton(
         f, g, H = taken.values
 
 
+# The options' valid values (lienewton.solvers.options_check), shared by the fd_newton
+# foils. beta is relative to H's scale: at 1 the smallest shift would already be H's
+# largest diagonal entry (a replacement of H, not a modification); the shift must grow
+# after a failure (mu_growth > 1); mu_decay divides the last shift, so 1 keeps it (no
+# decay) and anything larger lets it shrink.
+RULES = {
+    **EPS_ACTIVE_RULES,
+    **ARMIJO_RULES,
+    "gauss_newton": Flag(),
+    "beta": Real(0, 1),
+    "mu_growth": Real(1),
+    "mu_decay": Real(1, closed_low=True),
+}
+
 SPEC = make_method(
     "newton",
     run_newton,
+    rules=RULES,
     max_iter=200,
     supports={
         "bounds",

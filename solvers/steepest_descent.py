@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from lienewton.solvers.line_search import armijo_step
+from lienewton.solvers.bounds import EPS_ACTIVE_RULES
+from lienewton.solvers.line_search import ARMIJO_RULES, armijo_step
 from lienewton.solvers.method import make_method
 from lienewton.solvers.result import Result
 from lienewton.solvers.tracker import Tracker
@@ -28,7 +29,8 @@ def run_steepest_descent(
 ) -> Result:
     """The steepest-descent iteration on a prepared :class:`Tracker`.
 
-    Its keyword arguments are the method's options (:data:`SPEC`).
+    Its keyword arguments are the method's options (:data:`SPEC`), checked against
+    :data:`RULES` by the method's function before the run.
     """
     box = tracker.box
     x = tracker.x0
@@ -71,9 +73,13 @@ def run_steepest_descent(
         f, g = taken.values
 
 
+# The options' valid values (lienewton.solvers.options_check).
+RULES = {**EPS_ACTIVE_RULES, **ARMIJO_RULES}
+
 SPEC = make_method(
     "steepest_descent",
     run_steepest_descent,
+    rules=RULES,
     max_iter=500,
     supports={"bounds", "constraints", "gradient"},
     needs={"fun", "grad"},

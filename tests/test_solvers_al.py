@@ -846,3 +846,17 @@ def test_lagrangian_hess_is_used_and_gives_the_same_run():
     assert fused.success and plain.success
     assert fused.nit == plain.nit and fused.outer_iterations == plain.outer_iterations
     np.testing.assert_allclose(fused.x, plain.x, rtol=0, atol=1e-12)
+
+
+def test_subproblems_cut_at_max_iter_end_max_iter_not_infeasible(tmp_path):
+    """A feasible problem whose subproblems are cut at one Newton step lets ρ climb to
+    rho_max while the violation stays: that shows no infeasibility (the run ends MAX_ITER,
+    saying so), where the same problem with its subproblems solved converges."""
+    from lienewton.dynamics.build import build
+    from lienewton.models.problem import load_problem
+
+    obj = build(load_problem("cartpole").replace(spans=8, control_points=None)).objective
+    assert solvers.minimize(obj, method="newton", tol=1e-6, criterion="relative").success
+    cut = solvers.minimize(obj, method="newton", tol=1e-6, criterion="relative", max_iter=1)
+    assert cut.status is Status.MAX_ITER and not cut.success, (cut.status, cut.detail)
+    assert "rho_max" in cut.detail and "not shown infeasible; raise max_iter" in cut.detail
