@@ -321,7 +321,7 @@ def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     tau_ext = _external_torques(problem, model, where)
     lo, hi = _bounds(problem, model, loop, coupled, names, q0, qf, where)
     spline, quad = _spline(problem, where, act is not None and act.underactuated)
-    x0 = _initial_guess(problem, model, names, free_end, spline, where)
+    x0 = _initial_guess(problem, model, names, free_end, spline, (lo, hi), where)
     stage, cost, coupled = _stage_and_cost(problem, model, loop, coupled, A,
                                            (w, lim_lo, lim_hi), tau_ext, (q0, qf), threads,
                                            where, act)  # fmt: skip
@@ -474,7 +474,15 @@ def _closed_chain(problem: Problem, model: Model, where: str) -> LoopClosure:
 
 def _check_closed_chain_actuated(problem: Problem, model: Model, loop, where: str) -> None:
     """An under-actuated closed chain (fewer actuators than DOF) cannot be posed yet: its
-    passive directions would be the loop map's, not constant rows (issue 24 builds trees)."""
+    passive directions would be the loop map's, not constant rows (issue 24 builds trees);
+    nor can ``[collocation]`` (its passive joints follow from the loops)."""
+    if problem.collocation_points is not None:
+        raise ProblemError(
+            f"{where}: key 'collocation.points_per_span': {problem.mjcf} is a closed chain, "
+            "whose passive joints are solved through the loop closure (the paper's reduced "
+            "system), so there is no passive torque to collocate; [collocation] applies only "
+            "to the passive joints of open trees; expected no [collocation] table"
+        )
     motors = len(model.actuators)
     if motors < loop.dof:
         raise ProblemError(
@@ -824,14 +832,22 @@ def _spline(problem: Problem, where: str, passive: bool = False
     return spline, quad
 
 
-def _initial_guess(problem: Problem, model: Model, names, free_end, spline, where: str
-                   ) -> np.ndarray | None:  # fmt: skip
+def _initial_guess(problem: Problem, model: Model, names, free_end, spline, bounds,
+                   where: str) -> np.ndarray | None:  # fmt: skip
     """x0 of ``[initial_guess]`` (free control points, (nfree · d,) SI, then the free
-    ends: a free-end joint gives one more value, its end), or None."""
+    ends: a free-end joint gives one more value, its end), or None.  Every value must lie
+    within the joint's control-point bounds ``bounds`` = (lo, hi), each (d,) SI: the solver
+    would otherwise move it there unannounced."""
     if not problem.initial_guess:
         return None
     nfix = 3 if problem.fix_acceleration else 2
     nfree = spline.n_ctrl - nfix - (0 if problem.terminal else nfix)
+    unknown = sorted(set(problem.initial_guess) - set(names))
+    if unknown:
+        raise ProblemError(
+            f"{where}: key 'initial_guess.{unknown[0]}': no such independent joint; expected "
+            f"one of {list(names)}"
+        )
     if set(problem.initial_guess) != set(names):
         missing = sorted(set(names) - set(problem.initial_guess))
         raise ProblemError(
@@ -853,6 +869,18 @@ def _initial_guess(problem: Problem, model: Model, names, free_end, spline, wher
             raise ProblemError(
                 f"{where}: key 'initial_guess.{name}[{big[0]}]': {col[big[0]]:.6g} (SI "
                 f"units) is beyond ±{MAX_POSE:g} rad or m; expected a joint position"
+            )
+        lo, hi = bounds[0][j], bounds[1][j]
+        out = np.flatnonzero((col < lo) | (col > hi))
+        if out.size:
+            i = int(out[0])
+            t = model.joint_types[model.joint_index(name)]
+            unit = "degrees" if t == "hinge" else "m"
+            a, b = (float(np.rad2deg(v)) if t == "hinge" else float(v) for v in (lo, hi))
+            raise ProblemError(
+                f"{where}: key 'initial_guess.{name}[{i}]': {vals[i]:.6g} lies outside the "
+                f"joint's bounds [{a:.6g}, {b:.6g}] ({unit}); expected control points within "
+                "them (the solver would otherwise move it onto them unannounced)"
             )
         cols.append(col[:nfree])
         if free_end[j]:
@@ -883,8 +911,9 @@ def _stage_and_cost(problem: Problem, model: Model, loop, coupled, A, forces, ta
     if loop is not None:
         from lienewton.dynamics.closed_chain import ClosedChainTorques
 
-        start = _check_closes(loop, *poses, where)
+        start, closed = _check_closes(loop, *poses, where)
         ranges = _soft_ranges(problem, model, loop, where)
+        _check_dependent_poses(problem, model, loop, closed, where)
         # gear-1 joint motors: the index form of the split (the bundled chains' figures)
         stage = ClosedChainTorques(model, loop, _split_actuation(model, A), w, tau_ext,
                                    threads=threads, ranges=ranges)  # fmt: skip
@@ -949,16 +978,18 @@ def _soft_ranges(problem: Problem, model: Model, loop, where: str):
     return idx, [ranges[j][0] for j in idx], [ranges[j][1] for j in idx]
 
 
-def _check_closes(loop, q0, qf, where: str) -> tuple[np.ndarray, np.ndarray]:
+def _check_closes(loop, q0, qf, where: str):
     """The loops close at the start and end poses, reached by continuation from q_ref
     without crossing a singular pose (det J_w keeps the reference pose's sign).
 
     Returns:
-        (y, w) at the start pose, (d,) and (n − d,).
+        ((y, w) at the start pose, (d,) and (n − d,); {"start": q, "end": q}, the closed
+        poses of every joint, each (n,)).
     """
     y_ref = loop.q_ref[loop.independent]
     path = [("start", y_ref, q0), ("end", q0, qf)]
     start = None
+    closed = {}
     # both poses in the reference pose's assembly mode: det J_w keeps its sign on the way
     sign = loop.mode_sign(y_ref, loop.q_ref[loop.dependent])
     for label, a, b in path:
@@ -968,6 +999,7 @@ def _check_closes(loop, q0, qf, where: str) -> tuple[np.ndarray, np.ndarray]:
             loop.check_conditioning(q, mode_sign=sign)
             if start is None:
                 start = (q[-1, loop.independent].copy(), q[-1, loop.dependent].copy())
+            closed[label] = q[-1].copy()
         except LoopClosureError as e:
             origin = "reference pose" if label == "start" else "start"
             raise ProblemError(
@@ -975,7 +1007,37 @@ def _check_closes(loop, q0, qf, where: str) -> tuple[np.ndarray, np.ndarray]:
                 f"reached from the {origin} along a straight line: {e}; expected a pose "
                 f"the loops reach from the {origin}"
             ) from None
-    return start
+    return start, closed
+
+
+# Slack (rad or m) on a dependent joint's closed pose against its range: the loop closure
+# solves q to ‖h‖ < 1e-13 (loops.NEWTON_TOL), so a pose on a bound may land an ulp past it.
+CLOSED_POSE_SLACK = 1e-9
+
+
+def _check_dependent_poses(problem: Problem, model: Model, loop, closed, where: str) -> None:
+    """The loops' dependent joints lie within their hard MJCF ranges (``[limits] joints =
+    "hard"``) at the start and end poses, as the independent joints' poses must lie within
+    their bounds (:func:`_bounds`): the spline fixes both poses, so the loops fix the
+    dependent joints there too, and the range rows at the first and last nodes could only
+    hold through a jump.  A soft range (a ``[bounds]`` entry naming a dependent joint, or an
+    MJCF range with ``joints = "soft"``) is a penalty, not a bound: a fixed pose outside it
+    is accepted and penalised (tests/test_closed_chain_solutions.py,
+    ``test_dependent_joint_ranges_are_soft_penalties``)."""
+    if problem.limits_joints != "hard":
+        return
+    ranges = _dependent_ranges(problem, model, loop, None, where)
+    for label in ("start", "end"):
+        for j, (a, b) in ranges.items():
+            v = float(closed[label][j])
+            if a - CLOSED_POSE_SLACK <= v <= b + CLOSED_POSE_SLACK:
+                continue
+            raise ProblemError(
+                f"{where}: key '{label}': the loops put the dependent joint "
+                f"{model.joint_names[j]!r} at {v:.6g} at the {label} pose, outside its MJCF "
+                f"range [{a:.6g}, {b:.6g}] (SI units), a hard limit ([limits] joints = "
+                f'"hard"); expected a {label} pose whose loop closure lies within it'
+            )
 
 
 def _objective(problem: Problem, stage, spline, quad, poses, cost, bounds, x0, names,
@@ -1027,6 +1089,13 @@ def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuat
     velocity = _velocity_limits(problem, model, loop, coupled, where)
     if velocity:
         rows.append(limits.velocity_rows(model, layout, velocity, margin))
+    if margin > 0 and not any(r.rows for r in rows):  # only the limits above take a margin
+        raise ProblemError(
+            f"{where}: key 'limits.margin': margin {margin:g} given but the problem has no "
+            "hard limits to tighten (no MJCF ctrlrange or forcerange with [limits] actuators "
+            '= "hard", no [limits.force] or [limits.velocity], no dependent-joint range or '
+            'URDF velocity with [limits] joints = "hard"); expected no margin, or a hard limit'
+        )
     if act is not None and act.underactuated:
         rows.append(_passive_rows(problem, act, layout, coupled, spline, where))
     targets = _targets(problem, model, spline, where)

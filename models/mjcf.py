@@ -60,7 +60,7 @@ import mujoco
 import numpy as np
 
 from lienewton.models.errors import ModelError
-from lienewton.models.mjcf_check import check_numbers, check_size
+from lienewton.models.mjcf_check import _float, check_numbers, check_size
 from lienewton.models.mjcf_compile import Compiled, _is_urdf_text, compile_model
 from lienewton.models.mjcf_diagnose import (
     CONNECT,
@@ -185,30 +185,47 @@ def load_binary(mjb: bytes, ignore: Sequence[str] = (), where: str = "<MJB>") ->
 
 def urdf_velocity_limits(source: str | None, xml: str | None) -> dict[str, float]:
     """joint name -> ``<limit velocity>`` (rad/s or m/s) of a URDF file (``source``) or text
-    (``xml``), which MuJoCo's URDF import does not keep; empty for MJCF.  A velocity that is
-    not a positive number is taken as none (URDF requires the attribute, and files write 0
-    for "not given")."""
-    if source is not None and Path(source).suffix.lower() == ".urdf":
-        text = Path(source).read_text(encoding="utf-8", errors="replace")
-    elif source is None and xml is not None and _is_urdf_text(xml):
-        text = xml
+    (``xml``), which MuJoCo's URDF import does not keep; empty for MJCF.  A URDF is
+    recognised by its ``<robot>`` root, whatever the file's suffix (as MuJoCo does).  A
+    velocity of 0 is taken as none (URDF requires the attribute, and files write 0 for "not
+    given").
+
+    Raises:
+        ModelError: the URDF is not well-formed XML, or a ``velocity`` is not a finite
+            number >= 0, naming the file and the joint.
+    """
+    if source is not None:
+        path = Path(source)
+        if not (path.is_file() or path.suffix.lower() == ".urdf"):
+            return {}  # a name for messages only: nothing to read
+        try:
+            text = path.read_text(encoding="utf-8", errors="replace")
+        except OSError as e:
+            raise ModelError(f"{source}: cannot read the URDF's <limit velocity>: {e}") from None
+        if not (path.suffix.lower() == ".urdf" or _is_urdf_text(text)):
+            return {}
+        where = source
+    elif xml is not None and _is_urdf_text(xml):
+        text, where = xml, "<URDF string>"
     else:
         return {}
     try:
         root = ElementTree.fromstring(text)
-    except ElementTree.ParseError:
-        return {}  # MuJoCo parsed it; a file its parser reads and this one does not
+    except ElementTree.ParseError as e:  # MuJoCo read it, but the limits would be lost
+        raise ModelError(f"{where}: not a well-formed URDF (XML): {e}; expected XML whose "
+                         "<limit velocity> can be read") from None  # fmt: skip
     out = {}
-    for joint in root.iter("joint"):
+    for joint in root.findall("joint"):
         limit = joint.find("limit")
         name = joint.get("name")
         if limit is None or name is None:
             continue
-        try:
-            v = float(limit.get("velocity", "nan"))
-        except ValueError:
-            continue
-        if v > 0 and np.isfinite(v):
+        element = f"<joint> {name!r}"
+        v = _float(where, element, "<limit> velocity", limit.get("velocity"), 0.0)
+        if v < 0:
+            raise ModelError(f"{where}: {element}: <limit> velocity={v:g}; expected a number "
+                             ">= 0 (0: no limit)")  # fmt: skip
+        if v > 0:
             out[name] = v
     return out
 

@@ -43,6 +43,19 @@ def _is_urdf_text(text: str) -> bool:
     return head.startswith("<robot")
 
 
+def is_urdf_file(path: str | os.PathLike) -> bool:
+    """True for a ``.urdf`` file or any file whose root element is ``<robot>``: MuJoCo
+    imports a URDF by its root, whatever the suffix, so a URDF saved as ``.xml`` must get
+    the same checks (and keep its ``<limit velocity>``)."""
+    path = Path(path)
+    if path.suffix.lower() == ".urdf":
+        return True
+    try:  # undecodable bytes cannot start "<robot"; MuJoCo reports such a file itself
+        return _is_urdf_text(path.read_text(encoding="utf-8", errors="replace"))
+    except OSError:
+        return False
+
+
 def _moves(body) -> bool:
     """True when a spec body or one of its ancestors has a joint."""
     while body is not None and body.name != "world":
@@ -145,7 +158,7 @@ def compile_model(source: str | os.PathLike) -> Compiled:
     path = Path(source)
     if not path.is_file():
         raise ModelError(f"{path}: MJCF file not found")
-    urdf = path.suffix.lower() == ".urdf"
+    urdf = is_urdf_file(path)
     kind = "URDF" if urdf else "MJCF"
     try:
         mimics = check_urdf(path.read_text(encoding="utf-8"), str(path)) if urdf else 0

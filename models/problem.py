@@ -64,7 +64,8 @@ marked):
     elbow = 0.0
 
     [initial_guess]               # optional free control points per joint (a joint
-    shoulder = [-80.0, -60.0, -40.0, -20.0, -10.0]  # with a free end: one more, its end)
+    shoulder = [-80.0, -60.0, -40.0, -20.0, -10.0]  # with a free end: one more, its end),
+                                  # every independent joint, each value within its bounds
 
     [limits]                      # optional: hard limits (constraints at the nodes)
     actuators = "hard"            # the MJCF's forcerange and ctrlrange: "hard" (default;
@@ -75,7 +76,8 @@ marked):
                                   # URDF's <limit velocity>; "hard" (default), "soft" (a
                                   # closed chain's soft ranges, no velocity limit) or "off"
     margin = 0.0                  # fraction of each node limit's half-range by which it
-                                  # is tightened (default 0; 0.01 = 1 %), in [0, 1)
+                                  # is tightened (default 0; 0.01 = 1 %), in [0, 1); a
+                                  # margin > 0 needs a hard limit to tighten
 
     [limits.force]                # optional, always hard: an actuator's force, or the
     elbow = 9.7                   # torque the actuators apply at a joint, N·m or N; a
@@ -133,6 +135,7 @@ it; the file path keeps it), and a record that ``lienewton validate --record`` c
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import re
 from collections.abc import Mapping, Sequence
@@ -170,14 +173,14 @@ _SECTIONS = {
 
 @dataclass(frozen=True)
 class TargetSpec:
-    """One ``[[target]]`` table (file units: s, m; the quaternion as written).
+    """One ``[[target]]`` table (file units: s, m; the quaternion normalised).
 
     Attributes:
         key: its key in messages, ``target[i]`` (i from 0, in file order).
         site, body: the frame's name (exactly one is set).
         time: s, or None for t_f.
         position: (x, y, z) in m, world frame, or None.
-        orientation: (w, x, y, z), or None.
+        orientation: (w, x, y, z) of unit norm (the file's, normalised), or None.
     """
 
     key: str
@@ -633,13 +636,39 @@ def _limits(o: _Origin, lim: Any) -> dict[str, Any]:
     check.number(where, "limits.margin", margin)
     if not 0 <= margin < 1:
         raise check.error(where, "limits.margin", repr(margin), "a fraction in [0, 1)")
+    tables = {}
+    for table in ("force", "velocity"):
+        key = f"limits.{table}"
+        tables[table] = check.limit_table(where, key, lim.get(table, {}))
+        for name, (lo, hi) in tables[table].items():
+            _check_tightened(where, f"{key}.{name}", lo, hi, float(margin))
     return {
         "limits_actuators": modes["actuators"],
         "limits_joints": modes["joints"],
         "limits_margin": float(margin),
-        "force_limits": check.limit_table(where, "limits.force", lim.get("force", {})),
-        "velocity_limits": check.limit_table(where, "limits.velocity", lim.get("velocity", {})),
+        "force_limits": tables["force"],
+        "velocity_limits": tables["velocity"],
     }
+
+
+def _check_tightened(where: str, key: str, lo: float, hi: float, margin: float) -> None:
+    """``[lo, hi]`` tightened by ``margin`` (``lienewton.dynamics.limits.tighten``: inward by
+    margin · (hi − lo)/2, or margin · |bound| when one side is infinite) stays finite and
+    ordered.  Python floats, so an overflow is inf here rather than a numpy warning."""
+    if margin == 0:
+        return
+    both = math.isfinite(lo) and math.isfinite(hi)
+    d_lo = margin * (hi - lo) / 2 if both else margin * abs(lo) if math.isfinite(lo) else 0.0
+    d_hi = margin * (hi - lo) / 2 if both else margin * abs(hi) if math.isfinite(hi) else 0.0
+    t_lo, t_hi = lo + d_lo, hi - d_hi
+    overflows = (math.isfinite(lo) and not math.isfinite(t_lo)) or (
+        math.isfinite(hi) and not math.isfinite(t_hi))  # fmt: skip
+    if overflows or not t_lo < t_hi:
+        raise ProblemError(
+            f"{where}: key {key!r}: [{lo:g}, {hi:g}] tightened by limits.margin = {margin:g} "
+            f"gives [{t_lo:g}, {t_hi:g}] (the tightening overflows or the bounds cross); "
+            "expected limits of finite width, or limits.margin = 0"
+        )
 
 
 def _targets(o: _Origin, raw: Any, t_f: float) -> tuple[TargetSpec, ...]:
@@ -677,15 +706,26 @@ def _targets(o: _Origin, raw: Any, t_f: float) -> tuple[TargetSpec, ...]:
         pos = check.numbers(where, f"{key}.position", t["position"], 3) if "position" in t else None
         quat = None
         if "orientation" in t:
-            quat = check.numbers(where, f"{key}.orientation", t["orientation"], 4)
-            norm = float(np.linalg.norm(quat))
-            if not (norm > 0 and np.isfinite(norm)):
+            quat = _unit_quaternion(check.numbers(where, f"{key}.orientation",
+                                                  t["orientation"], 4))  # fmt: skip
+            if quat is None:
                 raise check.error(where, f"{key}.orientation", repr(t["orientation"]),
                                   "a nonzero quaternion (w, x, y, z)")  # fmt: skip
         out.append(TargetSpec(spec_key, name if frames[0] == "site" else None,
                               name if frames[0] == "body" else None, time, pos,
                               quat))  # fmt: skip
     return tuple(out)
+
+
+def _unit_quaternion(q: tuple[float, ...]) -> tuple[float, float, float, float] | None:
+    """q / ‖q‖, or None for a zero q.  Scaled by max |q_i| first, so that a finite q whose
+    squares overflow (1e300) or underflow (1e-300) is normalised, not refused as zero."""
+    scale = max(abs(v) for v in q)
+    if scale == 0:
+        return None
+    u = np.asarray(q, dtype=float) / scale
+    w, x, y, z = (float(v) for v in u / np.linalg.norm(u))
+    return w, x, y, z
 
 
 def _create(o: _Origin, *, model, start, end, t_f, control_points, spans, degree, continuity,

@@ -41,6 +41,10 @@ def read_toml(path: str | os.PathLike, kind: str) -> dict[str, Any]:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ProblemError(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:  # tomllib recurses per array or inline-table level (~500 deep)
+        raise ProblemError(f"{path}: TOML nested too deeply (arrays or inline tables inside "
+                           f"each other, past the parser's recursion limit); expected a {kind} "
+                           "file, whose values nest a few levels at most") from None  # fmt: skip
     except (OSError, UnicodeDecodeError) as e:
         raise ProblemError(f"{path}: cannot read the {kind} file: {e}") from None
 
