@@ -78,8 +78,8 @@ def tighten(lo, hi, margin: float) -> tuple[np.ndarray, np.ndarray]:
     if margin == 0:
         return lo.copy(), hi.copy()
     both = np.isfinite(lo) & np.isfinite(hi)
-    with np.errstate(invalid="ignore"):
-        half = np.where(both, (hi - lo) / 2, np.nan)
+    with np.errstate(invalid="ignore"):  # hi/2 − lo/2: (hi − lo)/2 overflows near ±1.8e308
+        half = np.where(both, hi / 2 - lo / 2, np.nan)
     d_lo = np.where(both, margin * half, margin * np.abs(np.where(np.isfinite(lo), lo, 0.0)))
     d_hi = np.where(both, margin * half, margin * np.abs(np.where(np.isfinite(hi), hi, 0.0)))
     return lo + d_lo, hi - d_hi

@@ -288,6 +288,8 @@ def minimize(
                 f"unknown option(s) {', '.join(sorted(unknown))} for method {spec.name!r}; "
                 f"valid: {', '.join(sorted(spec.options))}"
             )
+    if not isinstance(gauss_newton, bool | np.bool_):  # "maybe" must not pass as True
+        raise SolverError(f"gauss_newton must be True or False, got {gauss_newton!r}")
     if gauss_newton and isinstance(method, str) and "gauss_newton" not in spec.supports:
         raise SolverError(
             f"gauss_newton applies to methods that support it (newton), not {spec.name!r}"

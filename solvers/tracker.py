@@ -21,6 +21,7 @@ complete: before them there is no point with a gradient to report.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Callable
 from typing import TextIO
@@ -32,6 +33,7 @@ from lienewton.solvers.bounds import Box
 from lienewton.solvers.errors import SolverError
 from lienewton.solvers.line_search import ROUNDOFF
 from lienewton.solvers.objective import Hessian, Objective
+from lienewton.solvers.options_check import is_real
 from lienewton.solvers.result import IterationRecord, Result, Status
 
 Callback = Callable[[IterationRecord, np.ndarray], "bool | None"]
@@ -55,10 +57,12 @@ def check_settings(tol: float, max_iter: int, criterion: str) -> None:
     """
     if criterion not in CRITERIA:
         raise SolverError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
-    if not tol > 0:
-        raise SolverError(f"tol must be positive, got {tol}")
-    if max_iter < 0:
-        raise SolverError(f"max_iter must be non-negative, got {max_iter}")
+    # the type first: "abc" > 0 raises TypeError, True > 0 holds
+    if not (is_real(tol) and tol > 0):
+        raise SolverError(f"tol must be a positive real number, got {tol!r}")
+    if not (isinstance(max_iter, numbers.Integral) and not isinstance(max_iter, bool | np.bool_)
+            and max_iter >= 0):  # fmt: skip
+        raise SolverError(f"max_iter must be a non-negative integer, got {max_iter!r}")
 
 
 def start_point(problem: Objective, x0: np.ndarray | None) -> tuple[Box, np.ndarray]:

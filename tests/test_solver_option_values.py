@@ -296,3 +296,35 @@ def test_penalty_at_huge_bounds_is_finite_without_warning(bound, rho):
     assert math.isfinite(p.value) and np.isfinite(p.psi).all()
     # the far sides are inactive; row 1's upper side (c = 1 ≤ 2) as ρ decides
     assert p.mu_lo[0] == 0 and p.mu_up[0] == 0 and p.mu_up[2] == 0 and p.mu_lo[1] == 0
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"tol": "abc"}, "tol must be a positive real number, got 'abc'"),
+    ({"tol": True}, "tol must be a positive real number, got True"),
+    ({"max_iter": 2.5}, "max_iter must be a non-negative integer, got 2.5"),
+    ({"max_iter": True}, "max_iter must be a non-negative integer, got True"),
+    ({"gauss_newton": "maybe"}, "gauss_newton must be True or False, got 'maybe'"),
+])  # fmt: skip
+def test_minimizes_common_settings_are_checked_by_type(kwargs, message):
+    """minimize's own keywords: the type before the comparison (no TypeError, no bool as 1)."""
+    obj = build(load_problem("two_link")).objective
+    with pytest.raises(SolverError) as e:
+        minimize(obj, method="newton", **kwargs)
+    assert message in str(e.value)
+
+
+@pytest.mark.parametrize("ctol", ["abc", True, 0.0, -1.0, math.inf, math.nan])
+def test_ipopts_ctol_is_checked_by_type_and_range(ctol):
+    obj = build(load_problem("cartpole")).objective
+    with pytest.raises(SolverError, match="method 'ipopt': ctol must be a positive finite real"):
+        minimize(obj, method="ipopt", ctol=ctol)
+
+
+def test_tightening_a_limit_near_the_largest_float_does_not_overflow():
+    from lienewton.dynamics.limits import tighten
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lo, hi = tighten(np.array([-1.7e308]), np.array([1.7e308]), 0.5)
+    np.testing.assert_array_equal(lo, [-0.85e308])
+    np.testing.assert_array_equal(hi, [0.85e308])

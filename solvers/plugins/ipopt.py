@@ -103,6 +103,7 @@ from lienewton.solvers.constraints import (
     constraints_of,
     row_extents,
 )
+from lienewton.solvers.options_check import is_real
 from lienewton.solvers.plugins.evaluations import PointCache, lower_structure, lower_values
 from lienewton.solvers.plugins.kkt import DEFAULT_CTOL, KKT, kkt, kkt_converged
 
@@ -423,9 +424,11 @@ def ipopt(
             IPOPT set-up or internal error.
     """
     options = dict(options)
-    ctol = float(options.pop("ctol", DEFAULT_CTOL))
-    if not ctol > 0:
-        raise SolverError(f"ctol must be positive, got {ctol}")
+    ctol = options.pop("ctol", DEFAULT_CTOL)
+    if not (is_real(ctol) and math.isfinite(ctol) and ctol > 0):  # the type before ">"
+        raise SolverError(f"method 'ipopt': ctol must be a positive finite real number, got "
+                          f"{ctol!r}")  # fmt: skip
+    ctol = float(ctol)
     iters = MAX_ITER if max_iter is None else int(max_iter)
     cons = constraints_of(problem)
     kw = dict(method=NAME, tol=tol, max_iter=iters, criterion=criterion, max_time=max_time,
