@@ -128,8 +128,8 @@ immutable, picklable (sweep workers) and comparable, and it is read from memory,
 is written to disk.  What an in-memory model cannot have: ``hold`` (the replay adds each
 held joint's equality through ``MjSpec``, which a compiled model cannot give back; a joint
 equality in the spec does the same), a URDF's ``<limit velocity>`` (MuJoCo's import drops
-it; the file path keeps it), and a record that ``lienewton validate --record`` can reload
-(there is no file to reload or hash).
+it; the file path keeps it), and a ``solve --json`` record that ``lienewton validate
+RESULT.json`` can reload (there is no file to reload or hash).
 """
 
 from __future__ import annotations
