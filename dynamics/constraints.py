@@ -309,21 +309,29 @@ class TrajectoryConstraints:
 
     def jacobian(self, x) -> tuple[np.ndarray, scipy.sparse.csr_array]:
         """(c (m,), ∂c/∂x (m, N) CSR, each row within one span's window)."""
-        C = self.obj.control_points(x)
-        vals, blocks = [], []
         try:
-            for g in self.groups:
-                o, do = self.outputs.jacobian(*g.sampling.states(C))
-                vals.append(self._rows(g, o).ravel())
-                blocks.append((g, self._row_jacobian(g, do)))
-            for b in self.targets:
-                c, Jz = self._target_jacobian(b, C)
-                vals.append(c)
-                blocks.append((b, Jz))
+            c, Jc, _ = self._first_order(self.obj.control_points(x))
         except LoopClosureError as e:
             self.obj.infeasible = str(e)
             return np.full(self.m, np.nan), scipy.sparse.csr_array((self.m, self.obj.n))
-        return np.concatenate(vals), self._csr(blocks)
+        return c, Jc
+
+    def _first_order(self, C):
+        """(c (m,), ∂c/∂x CSR, the cost group's outputs and their derivatives (o, do) or
+        None) at control points C, one first-order pass per node set. Raises
+        LoopClosureError."""
+        vals, blocks, cost = [], [], None
+        for g in self.groups:
+            o, do = self.outputs.jacobian(*g.sampling.states(C))
+            if g.on_cost:
+                cost = (o, do)
+            vals.append(self._rows(g, o).ravel())
+            blocks.append((g, self._row_jacobian(g, do)))
+        for b in self.targets:
+            c, Jz = self._target_jacobian(b, C)
+            vals.append(c)
+            blocks.append((b, Jz))
+        return np.concatenate(vals), self._csr(blocks), cost
 
     def cost_gradient_and_jacobian(self, x):
         """(J, ∇J (N,), c (m,), ∂c/∂x (m, N) CSR) with one first-order pass of the stage at
@@ -334,28 +342,14 @@ class TrajectoryConstraints:
         obj = self.obj
         if not (self.groups and self.groups[0].on_cost):
             return (*obj.grad(x), *self.jacobian(x))
-        nu = self.layout.nu
-        C = obj.control_points(x)
-        vals, blocks = [], []
         try:
-            for g in self.groups:
-                o, do = self.outputs.jacobian(*g.sampling.states(C))
-                if g.on_cost:
-                    u, du = o[:, :nu], do[:, :nu]
-                vals.append(self._rows(g, o).ravel())
-                blocks.append((g, self._row_jacobian(g, do)))
-            for b in self.targets:
-                c, Jz = self._target_jacobian(b, C)
-                vals.append(c)
-                blocks.append((b, Jz))
+            c, Jc, (o, do) = self._first_order(obj.control_points(x))
         except LoopClosureError as e:
             obj.infeasible = str(e)
             return (np.inf, np.full(obj.n, np.nan), np.full(self.m, np.nan),
                     scipy.sparse.csr_array((self.m, obj.n)))  # fmt: skip
-        val, lam, _ = obj.cost.derivatives(u)
-        phi, dphi = obj.terminal_penalty(x)
-        f = float(obj.quad.w @ val) + phi
-        return f, obj._gradient(du @ obj._Z, lam, dphi), np.concatenate(vals), self._csr(blocks)
+        nu = self.layout.nu
+        return (*obj.grad_of(o[:, :nu], do[:, :nu], x), c, Jc)
 
     def hessian(self, x, mult) -> BandedHessian:
         """Σ_i mult_i ∇²c_i(x) as a BandedHessian of the objective's bandwidth."""

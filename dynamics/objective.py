@@ -431,6 +431,11 @@ class TrajectoryObjective:
         except LoopClosureError as e:
             self.infeasible = str(e)
             return np.inf, np.full(self.n, np.nan)
+        return self.grad_of(u, du, x)
+
+    def grad_of(self, u, du, x):
+        """(J, ∇J) from the stage outputs u (Ns, nu) at the cost's nodes and their
+        derivatives du (Ns, nu, 3d), and the terminal penalty at x."""
         val, lam, _ = self.cost.derivatives(u)
         phi, dphi = self.terminal_penalty(x)
         return float(self.quad.w @ val) + phi, self._gradient(du @ self._Z, lam, dphi)

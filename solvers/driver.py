@@ -51,6 +51,7 @@ from lienewton.solvers.check import check_derivatives as _check_derivatives
 from lienewton.solvers.errors import SolverError
 from lienewton.solvers.method import PER_PARAMETER
 from lienewton.solvers.objective import Objective
+from lienewton.solvers.options_check import Flag
 from lienewton.solvers.registry import (
     METHODS,
     MethodSpec,
@@ -288,7 +289,7 @@ def minimize(
                 f"unknown option(s) {', '.join(sorted(unknown))} for method {spec.name!r}; "
                 f"valid: {', '.join(sorted(spec.options))}"
             )
-    if not isinstance(gauss_newton, bool | np.bool_):  # "maybe" must not pass as True
+    if not Flag().check(gauss_newton):  # "maybe" must not pass as True
         raise SolverError(f"gauss_newton must be True or False, got {gauss_newton!r}")
     if gauss_newton and isinstance(method, str) and "gauss_newton" not in spec.supports:
         raise SolverError(

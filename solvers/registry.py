@@ -208,10 +208,9 @@ def _ours(origin: str) -> bool:
 
 def is_ours(spec: MethodSpec) -> bool:
     """True for one of lienewton's own methods: its origin is ours, or (a callable given
-    as the method) it is the function of one of our registered methods."""
-    if _ours(spec.origin):
-        return True
-    return any(s.fn is spec.fn and _ours(s.origin) for s in registry().working())
+    as the method) its function is lienewton's, read from its module without loading
+    the registry's other entries."""
+    return _ours(spec.origin) or getattr(spec.fn, "__module__", "").startswith("lienewton.")
 
 
 def _load(ep: importlib.metadata.EntryPoint, origin: str) -> MethodEntry:

@@ -21,7 +21,6 @@ complete: before them there is no point with a gradient to report.
 from __future__ import annotations
 
 import math
-import numbers
 import time
 from collections.abc import Callable
 from typing import TextIO
@@ -33,7 +32,7 @@ from lienewton.solvers.bounds import Box
 from lienewton.solvers.errors import SolverError
 from lienewton.solvers.line_search import ROUNDOFF
 from lienewton.solvers.objective import Hessian, Objective
-from lienewton.solvers.options_check import is_real
+from lienewton.solvers.options_check import Count, Real
 from lienewton.solvers.result import IterationRecord, Result, Status
 
 Callback = Callable[[IterationRecord, np.ndarray], "bool | None"]
@@ -57,11 +56,10 @@ def check_settings(tol: float, max_iter: int, criterion: str) -> None:
     """
     if criterion not in CRITERIA:
         raise SolverError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
-    # the type first: "abc" > 0 raises TypeError, True > 0 holds
-    if not (is_real(tol) and tol > 0):
+    # the type first (options_check's rules): "abc" > 0 raises TypeError, True > 0 holds
+    if not Real(0, finite=False).check(tol):
         raise SolverError(f"tol must be a positive real number, got {tol!r}")
-    if not (isinstance(max_iter, numbers.Integral) and not isinstance(max_iter, bool | np.bool_)
-            and max_iter >= 0):  # fmt: skip
+    if not Count(0).check(max_iter):
         raise SolverError(f"max_iter must be a non-negative integer, got {max_iter!r}")
 
 

@@ -103,7 +103,7 @@ from lienewton.solvers.constraints import (
     constraints_of,
     row_extents,
 )
-from lienewton.solvers.options_check import is_real
+from lienewton.solvers.options_check import Real
 from lienewton.solvers.plugins.evaluations import PointCache, lower_structure, lower_values
 from lienewton.solvers.plugins.kkt import DEFAULT_CTOL, KKT, kkt, kkt_converged
 
@@ -238,8 +238,7 @@ class _Problem(cyipopt.Problem):
     # Evaluations (a non-finite value is an evaluation error: IPOPT shortens the step).
 
     def objective(self, x: np.ndarray) -> float:
-        if self.fused_values and not self.cache.knows(x):
-            self._values_pass(x)
+        self._fused_pass(x, first_order=False)
         f = self.cache.fun(x)
         if not math.isfinite(f):
             raise cyipopt.CyIpoptEvaluationError()
@@ -247,36 +246,37 @@ class _Problem(cyipopt.Problem):
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         # Unconstrained, IPOPT asks for the Hessian at this point next: evaluate it now.
-        if self.fused_first and not self.cache.knows(x, "g"):
-            self._first_order_pass(x)
+        self._fused_pass(x, first_order=True)
         f, g = self.cache.grad(x) if self.cons is not None else self.cache.hess(x)[:2]
         if not (math.isfinite(f) and np.isfinite(g).all()):
             raise cyipopt.CyIpoptEvaluationError()
         return g
 
-    def _values_pass(self, x: np.ndarray) -> None:
-        """J and c at x in one pass: J into the point cache, c into ``c_cache``."""
-        f, c = self.tracker.fun_and_values(np.array(x, dtype=float))
-        self.cache.put(x, f)
+    def _fused_pass(self, x: np.ndarray, first_order: bool) -> bool:
+        """Where the objective offers it and the point cache lacks J at x (∇J for
+        ``first_order``): J with c (∇J with Jc) in one pass, into the point cache and
+        ``c_cache``. True if it ran."""
+        what = "g" if first_order else "f"
+        if not (self.fused_first if first_order else self.fused_values) or \
+                self.cache.knows(x, what):  # fmt: skip
+            return False
         key = np.ascontiguousarray(x, dtype=float).tobytes()
-        if key not in self.c_cache:
-            self.c_cache = {key: (c, None)}
-
-    def _first_order_pass(self, x: np.ndarray) -> None:
-        """J, ∇J, c and Jc at x in one pass, into the point cache and ``c_cache``."""
-        f, g, c, Jc = self.tracker.grad_and_jacobian(np.array(x, dtype=float))
-        self.cache.put(x, f, g)
-        self.c_cache = {np.ascontiguousarray(x, dtype=float).tobytes(): (c, Jc)}
+        if first_order:
+            f, g, c, Jc = self.tracker.grad_and_jacobian(np.array(x, dtype=float))
+            self.cache.put(x, f, g)
+            self.c_cache = {key: (c, Jc)}
+        else:
+            f, c = self.tracker.fun_and_values(np.array(x, dtype=float))
+            self.cache.put(x, f)
+            if key not in self.c_cache:
+                self.c_cache = {key: (c, None)}
+        return True
 
     def _c(self, x: np.ndarray, jacobian: bool) -> tuple[np.ndarray, Any]:
         key = np.ascontiguousarray(x, dtype=float).tobytes()
         got = self.c_cache.get(key)
         if got is None or (jacobian and got[1] is None):
-            if jacobian and self.fused_first and not self.cache.knows(x, "g"):
-                self._first_order_pass(x)
-                return self.c_cache[key]
-            if not jacobian and self.fused_values and not self.cache.knows(x):
-                self._values_pass(x)
+            if self._fused_pass(x, first_order=jacobian):
                 return self.c_cache[key]
             self.tracker.check_time()
             assert self.cons is not None
@@ -346,8 +346,7 @@ class _Problem(cyipopt.Problem):
     def record(self, x: np.ndarray, lam: np.ndarray | None) -> Status | None:
         """Record x (with IPOPT's multipliers λ when constrained); the status that ends the
         run, or None."""
-        if self.fused_first and not self.cache.knows(x, "g"):  # x0: c and Jc with ∇J
-            self._first_order_pass(x)
+        self._fused_pass(x, first_order=True)  # x0: c and Jc with ∇J
         f, g = self.cache.grad(x)
         step = float(np.linalg.norm(x - self.last.x)) if self.tracker.history else 0.0
         if self.cons is None:
@@ -425,7 +424,7 @@ def ipopt(
     """
     options = dict(options)
     ctol = options.pop("ctol", DEFAULT_CTOL)
-    if not (is_real(ctol) and math.isfinite(ctol) and ctol > 0):  # the type before ">"
+    if not Real(0).check(ctol):  # the type before ">" (options_check's rule)
         raise SolverError(f"method 'ipopt': ctol must be a positive finite real number, got "
                           f"{ctol!r}")  # fmt: skip
     ctol = float(ctol)
