@@ -916,8 +916,7 @@ def _stage_and_cost(problem: Problem, model: Model, loop, coupled, A, forces, ta
         _check_dependent_poses(problem, model, loop, closed, where)
         # gear-1 joint motors: the index form of the split (the bundled chains' figures)
         stage = ClosedChainTorques(model, loop, _split_actuation(model, A), w, tau_ext,
-                                   threads=threads, ranges=ranges)  # fmt: skip
-        stage.start = start
+                                   threads=threads, ranges=ranges, start=start)  # fmt: skip
         if ranges is not None:  # outputs after u: range-penalised only (weight 0)
             nr = len(ranges[0])
             half = (np.asarray(ranges[2]) - np.asarray(ranges[1])) / 2

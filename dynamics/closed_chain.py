@@ -57,12 +57,15 @@ class ClosedChainTorques:
         ranges: optional (joints, lo, hi) of dependent joints kept in [lo, hi] softly: each
             adds an output q_j − (lo + hi)/2 after the torques, which the cost penalises
             beyond (hi − lo)/2 (control-point bounds cannot reach dependent joints).
+        start: optional ((d,), (n − d,)) closed (y, w) where every continuation starts
+            (``lienewton.dynamics.build`` passes the start pose's); default the reference
+            pose's.
     Attributes:
         n_in: d; n_out: na + number of softly ranged joints; n_torques: na.
     """
 
     def __init__(self, model: Model, loop: LoopClosure, actuated, weights, tau_ext=None,
-                 threads: int | None = None, ranges=None):  # fmt: skip
+                 threads: int | None = None, ranges=None, start=None):  # fmt: skip
         self.model, self.loop = model, loop
         actuated = np.asarray(actuated)
         # an index array stays integer (the split's index path); a moment matrix is float
@@ -82,10 +85,12 @@ class ClosedChainTorques:
         self.n_in, self.n_out = loop.independent.size, self.n_torques + self.ranged.size
         loop.compiled().threads = threads
         self.derivs = LoopDerivatives(loop)
-        # (y, w) where every continuation starts: the reference pose, or the start pose
-        self.start = (loop.q_ref[loop.independent].copy(), loop.q_ref[loop.dependent].copy())
+        # (y, w) where every continuation starts: the start pose, or the reference pose
+        if start is None:
+            start = (loop.q_ref[loop.independent], loop.q_ref[loop.dependent])
+        self.start = (np.array(start[0], dtype=float), np.array(start[1], dtype=float))
         self._states = None
-        self._mode = None  # (start, sign of det J_w there)
+        self._mode = None  # sign of det J_w at the start, computed once
 
     # -- loops ------------------------------------------------------------------------
 
@@ -102,12 +107,9 @@ class ClosedChainTorques:
         start's sign (a singular pose crossed between samples).
         """
         q, J = self.solve_loops(y)
-        # the start's assembly mode: det J_w keeps its sign there (dynamics.build may
-        # replace self.start after construction, hence keyed on it)
-        key = tuple(np.concatenate(self.start).tolist())
-        if self._mode is None or self._mode[0] != key:
-            self._mode = (key, self.loop.mode_sign(*self.start))
-        self.loop.check_conditioning(q, J[:, :, self.loop.dependent], self._mode[1])
+        if self._mode is None:  # the start's assembly mode: det J_w keeps its sign there
+            self._mode = self.loop.mode_sign(*self.start)
+        self.loop.check_conditioning(q, J[:, :, self.loop.dependent], self._mode)
         return q, J
 
     def solve_loops(self, y):

@@ -411,10 +411,8 @@ def _with_moments(stage, A):
     if stage.ranged.size:
         ranges = (stage.ranged, stage.range_mid - stage.range_half,
                   stage.range_mid + stage.range_half)  # fmt: skip
-    other = ClosedChainTorques(stage.model, stage.loop, A, stage.weights, stage.tau_ext,
-                               threads=stage.threads, ranges=ranges)  # fmt: skip
-    other.start = stage.start
-    return other
+    return ClosedChainTorques(stage.model, stage.loop, A, stage.weights, stage.tau_ext,
+                              threads=stage.threads, ranges=ranges, start=stage.start)  # fmt: skip
 
 
 @pytest.mark.parametrize("name", ["closed_chain", "rower", "rower_ranges"])

@@ -15,7 +15,8 @@ of ``summary.md``.  When a solver's starts reach more than one distinct minimum,
 ``summary.md`` say so, with the spread of J; ``summary.md`` lists the minima.  When the
 shown solution swings a joint beyond its start–end interval by more than 90° (0.1 m on a
 slide), stdout and ``summary.md`` say so, naming the joint, the excursion and the time
-(:mod:`lienewton.harness.swing`, the same lines as ``solve``).
+(:mod:`lienewton.harness.swing`, the same lines as ``solve``), and so they do when it
+leaves a closed chain's soft range (:mod:`lienewton.harness.soft_ranges`).
 
 Stopping test: per problem, by :func:`lienewton.harness.tolerance.default_tolerance` (the
 rule of ``solve``): the paper's absolute ‖pg‖ ≤ 1e-2 for the bundled paper problems, the
@@ -208,7 +209,7 @@ def solve_problem(
     p.notes.extend(starts_markdown((found or {}).get(name, {})))
     p.notes.extend(unable + ([""] if unable else []))
     best = p.shown()
-    swung = [] if best is None else [f"- **Warning:** {s.line()}" for s in swing_list(p)]
+    swung = [] if best is None else [f"- **Warning:** {line}" for line in plan_warnings(p)]
     p.notes.extend(swung + ([""] if swung else []))
     if best is None or not best[3]:
         p.validation_note = "no run converged; the best point shown is not validated"
@@ -220,13 +221,18 @@ def solve_problem(
     return not failures
 
 
-def swing_list(p):
-    """The shown solution's joints that swing beyond their start–end interval by more than
-    the threshold (:func:`lienewton.harness.swing.swings`, as ``solve`` warns)."""
-    from lienewton.harness import swing
+def plan_warnings(p) -> list[str]:
+    """The shown solution's warnings, as ``solve`` prints them: its joints that swing
+    beyond their start–end interval by more than the threshold
+    (:func:`lienewton.harness.swing.swings`), then a closed chain's soft ranges it leaves
+    beyond the tolerance (:func:`lienewton.harness.soft_ranges.left`)."""
+    from lienewton.harness import soft_ranges, swing
 
     shown = p.shown()
-    return () if shown is None or not p.solved else swing.swings(p.built, shown[2])
+    if shown is None or not p.solved:
+        return []
+    return ([s.line() for s in swing.swings(p.built, shown[2])]
+            + [e.line() for e in soft_ranges.left(p.built, shown[2])])  # fmt: skip
 
 
 def starts_markdown(found) -> list[str]:
@@ -375,8 +381,8 @@ def print_summary(writer, budget: float, found: dict | None = None) -> None:
             print(f"{n}: error: {msg}")
         for line in starts_lines((found or {}).get(p.name, {})):
             print(line)
-        for s in swing_list(p):
-            print(f"warning: {s.line()}")
+        for line in plan_warnings(p):
+            print(f"warning: {line}")
         print(verdict_line(p))
 
 

@@ -214,6 +214,7 @@ def _solve(args: argparse.Namespace) -> int:
             if line.startswith("warning: "):
                 print(line, file=out)
     print_swings(built, result.x, out)
+    print_soft_ranges(built, result.x, out)
     for line in range_lines(built, result.x):
         print(line, file=out)
     if built.model.actuators:
@@ -231,6 +232,16 @@ def print_swings(built: BuiltProblem, x, out) -> None:
 
     for s in swing.swings(built, x):
         print(f"warning: {s.line()}", file=out)
+
+
+def print_soft_ranges(built: BuiltProblem, x, out) -> None:
+    """A ``warning: soft range: ...`` line on ``out`` for each soft range of a closed
+    chain's dependent joint that the plan ``x`` leaves beyond the tolerance
+    (:func:`lienewton.harness.soft_ranges.left`; ``report`` prints the same lines)."""
+    from lienewton.harness import soft_ranges
+
+    for e in soft_ranges.left(built, x):
+        print(f"warning: {e.line()}", file=out)
 
 
 def _tolerance_text(name: str, relative: float) -> tuple[bool, str]:
