@@ -652,14 +652,17 @@ def _limits(o: _Origin, lim: Any) -> dict[str, Any]:
 
 
 def _check_tightened(where: str, key: str, lo: float, hi: float, margin: float) -> None:
-    """``[lo, hi]`` tightened by ``margin`` (``lienewton.dynamics.limits.tighten``: inward by
-    margin · (hi − lo)/2, or margin · |bound| when one side is infinite) stays finite and
-    ordered.  Python floats, so an overflow is inf here rather than a numpy warning."""
+    """``[lo, hi]`` tightened by ``margin`` (``lienewton.dynamics.limits.tighten``'s
+    arithmetic: inward by margin · (hi/2 − lo/2), which does not overflow for finite bounds,
+    or margin · |bound| when one side is infinite) stays finite and ordered.  Python floats,
+    so an overflow is inf here rather than a numpy warning; tests/test_loader_refusals.py
+    holds the two to the same numbers."""
     if margin == 0:
         return
     both = math.isfinite(lo) and math.isfinite(hi)
-    d_lo = margin * (hi - lo) / 2 if both else margin * abs(lo) if math.isfinite(lo) else 0.0
-    d_hi = margin * (hi - lo) / 2 if both else margin * abs(hi) if math.isfinite(hi) else 0.0
+    half = hi / 2 - lo / 2 if both else 0.0
+    d_lo = margin * half if both else margin * abs(lo) if math.isfinite(lo) else 0.0
+    d_hi = margin * half if both else margin * abs(hi) if math.isfinite(hi) else 0.0
     t_lo, t_hi = lo + d_lo, hi - d_hi
     overflows = (math.isfinite(lo) and not math.isfinite(t_lo)) or (
         math.isfinite(hi) and not math.isfinite(t_hi))  # fmt: skip

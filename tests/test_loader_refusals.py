@@ -191,11 +191,32 @@ def test_initial_guess_naming_an_unknown_joint_names_it(tmp_path):
 
 @pytest.mark.parametrize("table", ["force", "velocity"])
 def test_margin_that_overflows_a_limit_is_refused_without_warning(tmp_path, table):
-    limits = f"[limits]\nmargin = 0.5\n[limits.{table}]\nelbow = [-1e308, 1e308]\n"
+    """A one-sided limit near the largest float overflows when tightened outward of it
+    (1.5e308 + 0.5·1.5e308 = inf): refused by name, with no numpy warning."""
+    limits = f"[limits]\nmargin = 0.5\n[limits.{table}]\nelbow = [1.5e308, inf]\n"
     path = _copy(tmp_path, "two_link", limits)
-    _refused(ProblemError, lambda: load_problem(path), str(path),
-             f"key 'limits.{table}.elbow'", "limits.margin = 0.5",
-             "expected limits of finite")  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _refused(ProblemError, lambda: load_problem(path), str(path),
+                 f"key 'limits.{table}.elbow'", "limits.margin = 0.5",
+                 "expected limits of finite")  # fmt: skip
+
+
+def test_margin_near_the_largest_float_loads_and_tightens_as_the_rows_do(tmp_path):
+    """[−1e308, 1e308] at margin 0.5: the loader's check and the rows' tightening
+    (``dynamics.limits.tighten``, hi/2 − lo/2) agree that it stays finite, ±5e307 N·m."""
+    from lienewton.dynamics.limits import tighten
+
+    path = _copy(tmp_path, "two_link", "[limits]\nmargin = 0.5\n[limits.force]\n"
+                                       "elbow = [-1e308, 1e308]\n")  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cons = build(load_problem(path)).objective.constraints
+        lo, hi = tighten(np.array([-1e308]), np.array([1e308]), 0.5)
+    finite = np.isfinite(cons.lower)
+    np.testing.assert_array_equal(np.unique(cons.lower[finite]), lo)
+    np.testing.assert_array_equal(np.unique(cons.upper[np.isfinite(cons.upper)]), hi)
+    assert lo[0] == -5e307
 
 
 def test_margin_without_hard_limits_is_refused(tmp_path):
