@@ -214,15 +214,16 @@ def test_cli_validate_json_passes_and_thresholds_override(tmp_path, capsys):
 @pytest.mark.parametrize("name, why", [
     ("target_error", "has no [[target]], so no target_error criterion"),
     ("constraint_violation", "has no hard limits or passive joints at the nodes"),
-    ("loop_residual", "has no loop_residual figure (not applicable to it)"),
+    ("loop_residual", "has no loop, coupling or hold (no equality constraint in its replay "
+                      "model), so no loop_residual criterion"),
 ])  # fmt: skip
 def test_a_threshold_of_a_criterion_the_problem_has_not_is_refused(name, why, capsys):
     """The two-link has no target, no node rows and no loop: a threshold for any of them
-    would be read by no criterion. The first two are refused before the solve."""
+    would be read by no criterion. All three are refused before the solve."""
     assert main(["validate", "two_link", "--threshold", f"{name}=1"]) == 2
     out, err = capsys.readouterr()
     assert f"threshold {name!r}: problem 'two_link' {why}" in err, err
-    assert ("iterations:" in out) is (name == "loop_residual")  # solved only for the last
+    assert "iterations:" not in out  # nothing solved
     built = build(load_problem("two_link"))
     with pytest.raises(ProblemError, match=f"threshold {name!r}"):
         V.validate(built, built.objective.x0, thresholds={name: 1.0})

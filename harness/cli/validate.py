@@ -8,7 +8,15 @@ t_f, joint names, degree, knots, J against the record's cost) before any replay;
 bounds of :mod:`lienewton.harness.validation.bounds` (``--timestep`` at least 1 µs, at most
 5e5 steps at dt/2) are checked before the plan is solved or replayed.  A record's plan is
 rebuilt with ``obj.parameters`` (a joint whose end a target frees has its last two control
-points as one parameter), never by slicing the control points."""
+points as one parameter), never by slicing the control points.
+
+A record is told from a problem by :func:`_is_record`: a ``.json`` suffix in any case, else
+a regular file whose first character is ``{`` (a JSON object: a TOML file cannot start
+so); a file that is neither is refused naming both.  A record whose run did not converge
+is replayed (the verdict is on the plan as recorded, not an optimum) but exits 1, as
+``solve`` did and as ``validate PROBLEM`` does for a solve that does not converge.
+``--window`` must be at least one replay step (checked before anything when ``--timestep``
+is given, else once the step is chosen, before any replay)."""
 
 from __future__ import annotations
 
@@ -24,8 +32,39 @@ from lienewton.dynamics.build import build
 from lienewton.harness import output
 from lienewton.harness.cli.common import NOT_CONVERGED_EXIT, PROG, UsageError, arg, command
 from lienewton.harness.tolerance import default_tolerance
+from lienewton.harness.validation import bounds  # light: math only (mujoco stays lazy)
 from lienewton.models import problem as problems
-from lienewton.models.errors import LieNewtonError
+from lienewton.models import toml_check
+from lienewton.models.errors import LieNewtonError, ProblemError
+
+SNIFF_BYTES = 4096  # enough to find a record's "{" past any leading whitespace
+
+
+def _is_record(target: Path) -> bool:
+    """True for a `solve --json` record: a ``.json`` suffix in any case, else a file that
+    starts with ``{`` (a JSON object, whatever its name: ``r.out``).  A ``.toml`` file or a
+    bundled problem's name is a problem; any other file must parse as TOML, else it is
+    refused naming both kinds (the TOML reader alone would say only "not valid TOML")."""
+    suffix = target.suffix.lower()
+    if suffix == ".json":
+        return True
+    if suffix == ".toml" or not target.is_file():
+        return False
+    try:
+        with open(target, "rb") as f:
+            head = f.read(SNIFF_BYTES)
+    except OSError:
+        return False  # the problem loader names the file and why it cannot be read
+    if head.removeprefix(b"\xef\xbb\xbf").lstrip().startswith(b"{"):
+        return True
+    try:
+        toml_check.read_toml(target, "problem")
+    except ProblemError as e:
+        why = str(e).removeprefix(f"{target}: ")
+        raise UsageError(f"{target}: neither a `solve --json` record (a JSON object, "
+                         f"starting with '{{') nor a problem file ({why}); expected a record "
+                         "or a problem's TOML file") from None  # fmt: skip
+    return False
 
 
 @command(
@@ -54,16 +93,17 @@ from lienewton.models.errors import LieNewtonError
         help="print one JSON object (schema lienewton.validate/1) on stdout, nothing else"),
 )  # fmt: skip
 def _validate(args: argparse.Namespace) -> int:
-    """Exit 0 on a PASS verdict, 1 on FAIL or a problem whose solve does not converge
-    (NOT_CONVERGED_EXIT), 2 on a user error."""
-    from lienewton.harness.validation import bounds
+    """Exit 0 on a PASS verdict, 1 on FAIL or on a plan that is not an optimum (a problem
+    whose solve, or a record whose run, did not converge: NOT_CONVERGED_EXIT), 2 on a user
+    error."""
     from lienewton.harness.validation import validate as validation
-    from lienewton.harness.validation.record import plan_from_record
+    from lienewton.harness.validation.record import load_plan
 
-    if args.timestep is not None:  # refused before anything is loaded, solved or replayed
-        bounds.check_timestep(args.timestep)
     if not (math.isfinite(args.window) and args.window > 0):
         raise UsageError(f"--window: got {args.window}, expected a finite time > 0 s")
+    if args.timestep is not None:  # refused before anything is loaded, solved or replayed
+        bounds.check_timestep(args.timestep)
+        _window(args.window, args.timestep)
     thresholds = {}
     for item in args.threshold:
         name, sep, value = item.partition("=")
@@ -82,12 +122,18 @@ def _validate(args: argparse.Namespace) -> int:
         raise UsageError(f"--threshold: {e}") from None
     # In JSON mode stdout carries the one object only: the solve's line goes to stderr.
     quiet = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
+    unconverged = None  # why a record's plan is not an optimum
     with quiet:
         target = Path(args.target)
-        if target.suffix == ".json":  # every field checked (harness/validation/record.py)
-            built, x = plan_from_record(target)  # its build warms up the kernels
+        if _is_record(target):  # every field checked (harness/validation/record.py)
+            built, x, rec = load_plan(target)  # its build warms up the kernels
+            unconverged = rec.not_converged
             if args.timestep is not None:
                 bounds.check_replay(built.objective.spline.t_f, args.timestep)
+            try:  # before any replay, as for a problem
+                validation.check_applicable(built, thresholds)
+            except LieNewtonError as e:
+                raise UsageError(f"--threshold: {e}") from None
         else:
             problem = problems.load_problem(args.target)
             built = build(problem)
@@ -108,12 +154,32 @@ def _validate(args: argparse.Namespace) -> int:
                       f"({result.status.name.lower()}); nothing to validate", file=sys.stderr)
                 return NOT_CONVERGED_EXIT
             x = result.x
-        v = validation.validate(built, x, args.timestep, torque_hold=args.torque_hold,
-                                window=args.window, thresholds=thresholds,
-                                integrator=args.integrator)  # fmt: skip
+        try:
+            v = validation.validate(built, x, args.timestep, torque_hold=args.torque_hold,
+                                    window=args.window, thresholds=thresholds,
+                                    integrator=args.integrator)  # fmt: skip
+        except bounds.WindowError as e:  # the chosen step is known only now
+            raise UsageError(f"--{e}") from None
     if args.json:
-        print(json.dumps(v.to_json(), allow_nan=False))
+        out = v.to_json()
+        out["plan_converged"] = unconverged is None  # False: the verdict is not an optimum's
+        print(json.dumps(out, allow_nan=False))
     else:
-        for line in v.lines():
+        lines = v.lines()
+        if unconverged is not None:  # said beside the verdict, which is about this plan
+            lines.insert(-1, f"plan: as recorded, not an optimum: {unconverged}")
+        for line in lines:
             print(line)
+    if unconverged is not None:  # exit 1 whatever the verdict, as `solve` did
+        print(f"{PROG}: {target}: {unconverged}; the verdict is on the plan as recorded, not "
+              "an optimum", file=sys.stderr)  # fmt: skip
+        return NOT_CONVERGED_EXIT
     return 0 if v.verdict == "pass" else NOT_CONVERGED_EXIT
+
+
+def _window(window: float, dt: float) -> None:
+    """--window is at least the given --timestep (bounds.window_steps), as a usage error."""
+    try:
+        bounds.window_steps(window, dt, "--timestep")
+    except bounds.WindowError as e:
+        raise UsageError(f"--{e}") from None

@@ -16,6 +16,12 @@ to change, before the first step:
   most 2.0e4 (t_f ≤ 3 s at ≥ 0.2 ms).  5e5 admits all of them and caps one ``validate``
   at roughly ten minutes on this 2-core machine.
 
+* the windowed replay's ``window`` — at least one replay step: a shorter window used to be
+  rounded up to one step while the report printed the window asked for (``--window 1e-9``
+  said "restarted from the plan every 1e-09 s" of a replay restarted every 2 ms).  A longer
+  window is rounded to the nearest whole number of steps (the default 0.1 s is not a
+  multiple of every chosen step, e.g. 0.8737 ms), and the report prints the window used.
+
 The largest t_f of a problem is bounded where problems are built
 (:data:`lienewton.dynamics.build.MAX_T_F`), so that ``report`` refuses such a problem
 before it solves it.
@@ -31,9 +37,41 @@ MIN_TIMESTEP = 1e-6  # s
 MAX_REPLAY_STEPS = 500_000  # steps of one replay at dt/2
 
 
+WINDOW_RTOL = 1e-9  # a window this close below one step is one step (0.1/50 rounds)
+
+
 class ReplayBoundError(LieNewtonError):
     """A replay would exceed a bound on its work (:data:`MIN_TIMESTEP`,
     :data:`MAX_REPLAY_STEPS`); the CLI prints it on one line with exit 2."""
+
+
+class WindowError(ReplayBoundError):
+    """A windowed replay's ``window`` that is not a time of at least one replay step
+    (:func:`window_steps`); its message starts ``window: ``, which ``validate`` turns into
+    ``--window: ``."""
+
+
+def window_steps(window: float, dt: float, step: str = "replay step") -> int:
+    """The whole number of steps of ``dt`` a window of ``window`` s restarts after: at least
+    one step (within :data:`WINDOW_RTOL`), else refused; a longer window is rounded to the
+    nearest whole number of steps (the report prints the window used).
+
+    Args:
+        window: s between restarts.  dt: the replay step, s.
+        step: how ``dt`` was set, for the message ("replay step", "chosen replay step").
+    Raises:
+        WindowError: not a finite time, or shorter than one step.
+    """
+    if isinstance(window, bool) or not (isinstance(window, int | float)
+                                        and math.isfinite(window) and window > 0):  # fmt: skip
+        raise WindowError(f"window: got {window!r}, expected a finite time > 0 s")
+    if window < dt * (1 - WINDOW_RTOL):
+        raise WindowError(
+            f"window: got {window:g} s, shorter than the {step} dt = {dt:g} s; expected a "
+            f"window of at least one step, >= {dt:g} s (a longer one is rounded to a whole "
+            "number of steps)"
+        )
+    return max(1, int(round(window / dt)))
 
 
 def check_timestep(dt: float, what: str = "--timestep") -> float:

@@ -18,17 +18,33 @@ before any later step (and before any replay) starts:
    (strings), ``t_f`` (a finite number > 0), ``degree`` (an integer: 3.9 is refused, not
    truncated), ``knots`` (a flat list of finite numbers), ``control_points`` (d rows of m
    finite numbers each), ``quadrature.points_per_span`` (an integer), ``cost`` (a finite
-   number), the paths and their SHA-256 hashes;
+   number), the paths and their SHA-256 hashes; the run's outcome: ``converged`` (a bool),
+   ``status`` (a name of :class:`~lienewton.solvers.result.Status`, lower case, and
+   ``converged`` true exactly when it is ``"converged"``), ``iterations`` (an integer ≥ 0),
+   ``solver`` (a name), a ``refinement``'s ``converged`` and ``status`` likewise; and
+   ``weights`` (finite numbers), ``units``, ``passive_joints`` (strings) and ``fixed`` (d rows
+   of m bools).  A number is finite within a float's range: JSON allows an integer of any
+   size (1 followed by 400 zeros), which is refused by key, not left to overflow;
 3. the files: ``problem_file`` and ``mjcf`` must be absolute paths (so a record validates
    from any folder), their contents must still hash to ``problem_sha256`` and
    ``mjcf_sha256`` (a changed file is refused, never silently replaced by another of the
    same name), and the problem must still name that model file;
-4. the plan against the problem rebuilt at the record's spline size: the joint names, t_f
-   (relative :data:`T_F_RTOL`), the degree, the quadrature, the knot vector (length m + k + 1,
-   values within :data:`KNOT_ATOL` s), and the fixed control points, recomputed from the
-   problem (start and end poses, a free end's repeated point), within :data:`FIXED_ATOL`;
+4. the plan against the problem rebuilt at the record's spline size (m and the degree are
+   the record's: ``solve --control-points/--degree/--refine`` change them): the quadrature
+   (points per span, rule and keys), the problem's name, the joint names, t_f (relative
+   :data:`T_F_RTOL`), the knot vector (length m + k + 1, values within :data:`KNOT_ATOL`
+   s), the force ``weights`` (exactly: both are the problem file's numbers, written with 17
+   digits), the joints' ``units``, the ``passive_joints``, the ``fixed`` mask, and the fixed
+   control points, recomputed from the problem (start and end poses, a free end's repeated
+   point), within :data:`FIXED_ATOL`;
 5. J recomputed from the record's control points against its ``cost``, within
    :data:`COST_RTOL` relative.
+
+A record whose run did not converge (``converged`` false, or a refinement that did not) is
+a valid record of a plan that is not an optimum: :attr:`Record.not_converged` says so, and
+``validate`` replays it but exits 1 (harness/cli/validate.py), as ``solve`` did.  The other
+keys (``message``, ``grad_norm``, timings, ``evaluations``, ``settings``, ``starts``,
+``stationarity``) describe the run, cannot be recomputed without it, and are not read.
 
 Tolerances: the writer stores every float with 17 significant digits, so the record's
 numbers are bit-identical to the solve's; what can differ on another machine is only the
@@ -51,9 +67,11 @@ from typing import Any
 
 import numpy as np
 
-from lienewton.harness.output import SOLVE_KEYS, SOLVE_SCHEMA, file_sha256
+from lienewton.harness import refine
+from lienewton.harness.output import _UNITS, SOLVE_KEYS, SOLVE_SCHEMA, file_sha256
 from lienewton.models.errors import LieNewtonError
 from lienewton.models.problem import MAX_CONTROL_POINTS
+from lienewton.solvers.result import Status
 
 MAX_BYTES = 64 * 2**20  # a 1000-point, 50-joint record is about 1 MB
 MAX_DEPTH = 16  # a record nests 4 deep (starts.runs[i].key); the writer never goes deeper
@@ -63,6 +81,12 @@ KNOT_ATOL = 1e-12  # s
 FIXED_ATOL = 1e-12  # rad or m
 OLD_SCHEMAS = ("lienewton.solve/1",)
 _HEX = re.compile(r"[0-9a-f]{64}")
+# the statuses a record can hold: the solvers' Status names as solve_record writes them, and
+# a refinement's (harness/refine.py)
+STATUSES = tuple(s.name.lower() for s in Status)
+REFINE_STATUSES = (refine.CONVERGED, refine.LEVEL_NOT_CONVERGED, refine.MAX_CONTROL_POINTS,
+                   refine.MAX_LEVELS, refine.BUDGET_EXHAUSTED)  # fmt: skip
+QUADRATURE_RULE = "gauss-legendre"  # the one rule solve_record writes
 
 
 class RecordError(LieNewtonError):
@@ -80,6 +104,12 @@ class Record:
         t_f: s.  degree: the spline degree.  points_per_span: quadrature nodes per span.
         knots: (m + degree + 1,) s.  control_points: (d, m), rad or m.
         cost: the solve's final J.
+        quadrature: the ``quadrature`` object (its rule and keys are checked against the
+            problem's in :func:`plan_from_record`).
+        problem: the problem's name; solver: the method's name.
+        converged, status, iterations: the run's outcome (``status`` a Status name).
+        refinement: (converged, status) of a ``solve --refine`` record, else None.
+        weights: the force weights; units, passive_joints: per joint; fixed: (d, m) bools.
     """
 
     path: Path
@@ -94,14 +124,38 @@ class Record:
     knots: np.ndarray
     control_points: np.ndarray
     cost: float
+    quadrature: dict[str, Any]
+    problem: str
+    solver: str
+    converged: bool
+    status: str
+    iterations: int
+    refinement: tuple[bool, str] | None
+    weights: np.ndarray
+    units: tuple[str, ...]
+    passive_joints: tuple[str, ...]
+    fixed: np.ndarray
+
+    @property
+    def not_converged(self) -> str | None:
+        """Why the recorded run is not an optimum, one clause (``"newton did not converge
+        (max_iter, 3 iterations)"``), or None when it converged (a refinement too)."""
+        if not self.converged:
+            return (f"{self.solver} did not converge ({self.status}, {self.iterations} "
+                    "iterations)")  # fmt: skip
+        if self.refinement is not None and not self.refinement[0]:
+            return f"its refinement did not converge ({self.refinement[1]})"
+        return None
 
 
 def _error(path: Path, key: str, got: Any, expected: str) -> RecordError:
-    shown = repr(got)
-    if len(shown) > 60:
-        shown = shown[:57] + "..."
-    return RecordError(f"{path}: key {key!r}: got {shown} ({type(got).__name__}), "
-                       f"expected {expected}")  # fmt: skip
+    shown = f"{got!r} ({type(got).__name__})"
+    if isinstance(got, int) and len(repr(got)) > 60:  # JSON allows an integer of any size
+        digits = repr(got).lstrip("-")
+        shown = f"an integer of {len(digits)} digits ({repr(got)[:12]}...)"
+    elif len(repr(got)) > 60:
+        shown = f"{repr(got)[:57]}... ({type(got).__name__})"
+    return RecordError(f"{path}: key {key!r}: got {shown}, expected {expected}")
 
 
 def _depth(data: Any) -> int:
@@ -164,9 +218,23 @@ def _get(path: Path, data: dict, key: str) -> Any:
     return data[key]
 
 
+_FINITE = "a finite number (within a float's range, |x| <= 1.8e308)"
+
+
+def _finite(v: Any) -> bool:
+    """v is a JSON number that is a finite float: no bool, and no integer beyond a float's
+    range (math.isfinite(10**400) raises OverflowError)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _number(path: Path, key: str, v: Any, *, positive: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise _error(path, key, v, "a finite number")
+    if not _finite(v):
+        raise _error(path, key, v, _FINITE)
     if positive and not v > 0:
         raise _error(path, key, v, "a finite number > 0")
     return float(v)
@@ -196,9 +264,33 @@ def _vector(path: Path, key: str, v: Any) -> np.ndarray:
     if not isinstance(v, list) or not v:
         raise _error(path, key, v, "a non-empty list of finite numbers")
     for i, x in enumerate(v):
-        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
-            raise _error(path, f"{key}[{i}]", x, "a finite number")
+        if not _finite(x):
+            raise _error(path, f"{key}[{i}]", x, _FINITE)
     return np.array(v, dtype=float)
+
+
+def _strings(path: Path, key: str, v: Any, n: int | None) -> tuple[str, ...]:
+    """A list of strings (of ``n`` of them, if given)."""
+    size = "" if n is None else f"{n} "
+    if not (isinstance(v, list) and all(isinstance(s, str) for s in v)) or (
+            n is not None and len(v) != n):  # fmt: skip
+        raise _error(path, key, v, f"a list of {size}strings")
+    return tuple(v)
+
+
+def _outcome(path: Path, where: str, data: dict, statuses: tuple[str, ...]) -> tuple[bool, str]:
+    """(converged, status) of a run or a refinement: a bool, a known status, consistent."""
+    converged = _get(path, data, "converged") if where == "" else data.get("converged")
+    status = _get(path, data, "status") if where == "" else data.get("status")
+    if not isinstance(converged, bool):
+        raise _error(path, f"{where}converged", converged, "true or false")
+    if status not in statuses:
+        raise _error(path, f"{where}status", status, f"one of {', '.join(statuses)}")
+    if converged != (status == "converged"):
+        raise RecordError(f"{path}: key '{where}converged': got {str(converged).lower()} with "
+                          f"status {status!r}; expected {str(not converged).lower()} (a run "
+                          "has converged exactly when its status is 'converged')")  # fmt: skip
+    return converged, status
 
 
 def check_record(path: str | Path, data: dict[str, Any]) -> Record:
@@ -248,6 +340,28 @@ def check_record(path: str | Path, data: dict[str, Any]) -> Record:
     if not isinstance(quad, dict):
         raise _error(path, "quadrature", quad, "an object with 'points_per_span'")
     pps = _integer(path, "quadrature.points_per_span", quad.get("points_per_span"), 1, 10**6)
+    converged, status = _outcome(path, "", data, STATUSES)
+    iterations = _get(path, data, "iterations")
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
+        raise _error(path, "iterations", iterations, "an integer >= 0")
+    solver = _get(path, data, "solver")
+    if not (isinstance(solver, str) and solver):
+        raise _error(path, "solver", solver, "the name of the method that ran")
+    refinement = None
+    if "refinement" in data:  # solve --refine: its own outcome decides solve's exit code
+        block = data["refinement"]
+        if not isinstance(block, dict):
+            raise _error(path, "refinement", block, "an object (solve --refine's)")
+        refinement = _outcome(path, "refinement.", block, REFINE_STATUSES)
+    problem = _get(path, data, "problem")
+    if not isinstance(problem, str):
+        raise _error(path, "problem", problem, "the problem's name")
+    fixed = _get(path, data, "fixed")
+    if not (isinstance(fixed, list) and len(fixed) == len(names) and all(
+            isinstance(r, list) and len(r) == m and all(isinstance(b, bool) for b in r)
+            for r in fixed)):  # fmt: skip
+        raise _error(path, "fixed", fixed, f"{len(names)} rows of {m} true/false, one per "
+                                           "joint and control point")  # fmt: skip
     return Record(
         path=path,
         problem_file=_absolute(path, "problem_file", _get(path, data, "problem_file")),
@@ -261,6 +375,18 @@ def check_record(path: str | Path, data: dict[str, Any]) -> Record:
         knots=knots,
         control_points=np.stack(C),
         cost=_number(path, "cost", _get(path, data, "cost")),
+        quadrature=quad,
+        problem=problem,
+        solver=solver,
+        converged=converged,
+        status=status,
+        iterations=iterations,
+        refinement=refinement,
+        weights=_vector(path, "weights", _get(path, data, "weights")),
+        units=_strings(path, "units", _get(path, data, "units"), len(names)),
+        passive_joints=_strings(path, "passive_joints", _get(path, data, "passive_joints"),
+                                None),  # fmt: skip
+        fixed=np.array(fixed, dtype=bool),
     )
 
 
@@ -279,13 +405,26 @@ def _unchanged(rec: Record, key: str, file: str, expected: str) -> None:
 
 
 def plan_from_record(path: str | Path):
-    """(built problem, x) of a ``solve --json`` record, checked as the module docstring says.
+    """(built problem, x) of a ``solve --json`` record, checked as the module docstring says
+    (:func:`load_plan` without the :class:`Record`)."""
+    built, x, _ = load_plan(path)
+    return built, x
+
+
+def _differs(path: Path, key: str, got: list, expected: list, what: str) -> RecordError:
+    return RecordError(f"{path}: key {key!r}: got {got}, expected {expected}, {what}")
+
+
+def load_plan(path: str | Path):
+    """(built problem, x, record) of a ``solve --json`` record, checked as the module
+    docstring says.
 
     Args:
         path: the record file.
     Returns:
-        The :class:`~lienewton.dynamics.build.BuiltProblem` at the record's spline size and
-        the record's free control points x (N,).
+        The :class:`~lienewton.dynamics.build.BuiltProblem` at the record's spline size,
+        the record's free control points x (N,), and its checked :class:`Record` (whose
+        :attr:`Record.not_converged` says whether the plan is an optimum).
     Raises:
         RecordError: the first check that fails, naming the record, the key and what was
             expected; ProblemError / ModelError from loading the (unchanged) problem.
@@ -308,8 +447,18 @@ def plan_from_record(path: str | Path):
             f"{path}: key 'quadrature.points_per_span': got {rec.points_per_span}, expected "
             f"{problem.points_per_span}, the problem's"
         )
+    extra = sorted(set(rec.quadrature) - {"rule", "points_per_span"})
+    if extra:
+        raise RecordError(f"{path}: key 'quadrature.{extra[0]}': not a key of the record's "
+                          "quadrature; expected only 'rule' and 'points_per_span'")  # fmt: skip
+    if rec.quadrature.get("rule") != QUADRATURE_RULE:
+        raise _error(path, "quadrature.rule", rec.quadrature.get("rule"),
+                     f"{QUADRATURE_RULE!r}, the rule of every solve")  # fmt: skip
     built = build(problem.replace(control_points=m, degree=rec.degree))
     obj = built.objective
+    if rec.problem != built.problem.name:
+        raise RecordError(f"{path}: key 'problem': got {rec.problem!r}, expected "
+                          f"{built.problem.name!r}, the name of {rec.problem_file}")  # fmt: skip
     if rec.joint_names != tuple(obj.joint_names):
         raise RecordError(f"{path}: key 'joint_names': got {list(rec.joint_names)}, expected "
                           f"the problem's {list(obj.joint_names)}")  # fmt: skip
@@ -324,6 +473,7 @@ def plan_from_record(path: str | Path):
             f"{float(obj.spline.knots[i])!r} "
             f"s (the problem's uniform knot vector of degree {rec.degree} on [0, t_f])"
         )
+    _same_as_rebuilt(rec, built)
     C = rec.control_points.T  # (m, d)
     expected = obj.control_points(obj.parameters(C))
     off = np.abs(C - expected) > FIXED_ATOL
@@ -347,4 +497,33 @@ def plan_from_record(path: str | Path):
             f"{J!r}; expected them to agree to {COST_RTOL:g} relative (the plan or its cost "
             "was edited)"
         )
-    return built, x
+    return built, x, rec
+
+
+def _same_as_rebuilt(rec: Record, built) -> None:
+    """``weights``, ``units``, ``passive_joints`` and ``fixed`` equal what solve_record
+    writes for the rebuilt problem (harness/output.py): none of them is read by the replay,
+    so an edited one would otherwise pass unnoticed.  Exact comparisons: each is the
+    problem file's numbers or names, and the writer's 17 digits give back the same float."""
+    obj, model, path = built.objective, built.model, rec.path
+    weights = [float(w) for w in np.asarray(obj.cost.weights, dtype=float)]
+    if rec.weights.tolist() != weights:
+        raise _differs(path, "weights", rec.weights.tolist(), weights,
+                       "the problem's force weights ([cost] weights)")  # fmt: skip
+    units = [_UNITS.get(model.joint_types[model.joint_index(n)]) for n in obj.joint_names]
+    if list(rec.units) != units:
+        raise _differs(path, "units", list(rec.units), units,
+                       "the units of the problem's joints (rad: hinge, m: slide)")  # fmt: skip
+    passive = list(getattr(obj, "passive_joints", ()))
+    if list(rec.passive_joints) != passive:
+        raise _differs(path, "passive_joints", list(rec.passive_joints), passive,
+                       "the problem's joints that no actuator drives")  # fmt: skip
+    fixed = obj.fixed_mask().T  # (d, m)
+    off = np.argwhere(rec.fixed != fixed)
+    if off.size:
+        j, i = (int(v) for v in off[0])
+        raise RecordError(
+            f"{path}: key 'fixed[{j}][{i}]': got {str(bool(rec.fixed[j, i])).lower()}, "
+            f"expected {str(bool(fixed[j, i])).lower()}, the problem's: {rec.joint_names[j]}'s "
+            f"control point {i} is {'fixed' if fixed[j, i] else 'free'}"
+        )

@@ -53,6 +53,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from lienewton.harness.validation import bounds
 from lienewton.harness.validation.replay_model import (
     DEFAULT_TIMESTEP,
     EQUALITY,
@@ -173,13 +174,15 @@ class Replay:
         torque_hold: "stage", "midpoint" or "start" (module docstring).
         mode: "torque" (ctrl from the simulated state) or "servo" (from the planned state).
         clamps: every actuator that clamped, with first time and worst excess.
-        window: s between restarts, or None for the open-loop replay.
+        window: s between restarts as asked, or None for the open-loop replay.
         window_defects: (W,) max over joints of |q_sim − q_plan| at each window's end, or
             None.
         integrator: "rk4" or "implicitfast".
         blowup: where the rollout blew up, or None.
         feedback_share: tracking replay: RMS of the feedback force over RMS of the planned
             force at the step starts (sqrt of their energy ratio); else None.
+        window_steps: the whole number of steps between restarts
+            (:func:`~lienewton.harness.validation.bounds.window_steps`), or None.
     """
 
     timestep: float
@@ -198,6 +201,17 @@ class Replay:
     integrator: str = "rk4"
     blowup: Blowup | None = None
     feedback_share: float | None = None
+    window_steps: int | None = None
+
+    @property
+    def window_used(self) -> float | None:
+        """s between restarts as replayed (whole steps), or None for an open-loop replay."""
+        return None if self.window_steps is None else self.window_steps * self.timestep
+
+    @property
+    def restarted(self) -> bool:
+        """A windowed replay that restarted at least once (its window shorter than t_f)."""
+        return self.window_steps is not None and self.window_steps < len(self.t) - 1
 
     @property
     def error(self) -> float:
@@ -358,8 +372,9 @@ def replay(
             1.04e-2); "start": holds u(t_k) (first order, a control).
         mode: "torque" (ctrl from the simulated state: the plan's force exactly) or "servo"
             (ctrl from the planned state, as a robot would be commanded).
-        window: s; restart from the planned q, q̇ every ``window`` s (rounded to whole
-            steps), or None for one open-loop rollout.
+        window: s; restart from the planned q, q̇ every ``window`` s (at least one step,
+            else refused; rounded to whole steps: ``Replay.window_used``), or None for one
+            open-loop rollout.
         torque_time: the former name of ``torque_hold`` (accepted alias).
         trace: if a list, every control set is appended as (time, qpos, qvel, ctrl, u), for
             tests.
@@ -375,14 +390,14 @@ def replay(
         raise ProblemError(f"torque_hold: got {hold!r}, expected one of {TORQUE_HOLDS}")
     if mode not in ("torque", "servo"):
         raise ProblemError(f"mode: got {mode!r}, expected 'torque' or 'servo'")
-    if window is not None and not window > 0:
-        raise ProblemError(f"window: got {window!r}, expected a time > 0 s")
     obj = built.objective
     m, _ = replay_model(built, timestep, integrator)
     constrained = has_equalities(m)
     steps = int(round(obj.spline.t_f / timestep))
     if steps < 1 or not math.isclose(steps * timestep, obj.spline.t_f, rel_tol=1e-9):
         raise ProblemError(f"timestep {timestep} does not divide t_f = {obj.spline.t_f}")
+    # before any step: a window shorter than dt would be rounded up to one step unseen
+    wsteps = None if window is None else bounds.window_steps(window, timestep)
     # k·dt may exceed t_f by a rounding (175 × 0.002 > 0.35), where the spline's basis is 0
     t = step_times(obj.spline.t_f, timestep)  # capped at t_f
     q_plan, qd_plan, _ = obj.joint_states(x, t)
@@ -457,7 +472,6 @@ def replay(
         if trace is not None:
             trace.append((d.time, d.qpos.copy(), d.qvel.copy(), d.ctrl.copy(), f.copy()))
 
-    wsteps = None if window is None else max(1, int(round(window / timestep)))
     defects = []
     d.qpos[:] = q_plan[0]
     d.qvel[:] = 0.0  # at rest (the clamped spline starts at rest)
@@ -508,6 +522,7 @@ def replay(
         timestep, t, q_sim, q_plan, err, bool(clamps), loop_res, solref, hold,
         "tracking" if feedback is not None else mode, clamps,
         window, None if wsteps is None else np.array(defects), integrator, blowup, share,
+        wsteps,
     )  # fmt: skip
 
 

@@ -318,11 +318,7 @@ class Validation:
                        f"{err}")  # fmt: skip
         out.append(f"observed order: {self.order:.2f}")
         if self.windowed is not None:
-            w = self.windowed
-            out.append(
-                f"windowed replay dt = {w.timestep * 1e3:.4g} ms, restarted from the plan every "
-                f"{w.window:g} s: max end-of-window defect {w.window_defect:.3g}"
-            )
+            out.append(self.window_line())
         if self.replay_servo is not None:
             s = self.replay_servo
             out.append(
@@ -363,6 +359,20 @@ class Validation:
             f"{self.cost_mujoco:.10g}, relative difference {self.cost_rel_diff:.3g}",
         ]
         return out + [self.verdict_line()]
+
+    def window_line(self) -> str:
+        """The windowed replay: the window as replayed (whole steps of dt), and the window
+        asked for when rounding changed it, or that it never restarted (window ≥ t_f)."""
+        w = self.windowed
+        used = w.window_used if w.window_used is not None else w.window
+        if not w.restarted:
+            how = f"not restarted (the window {used:g} s is not shorter than t_f = {w.t[-1]:g} s)"
+        else:
+            how = f"restarted from the plan every {used:g} s"
+        if w.window is not None and not math.isclose(used, w.window, rel_tol=1e-9):
+            how += f" ({w.window_steps} steps of dt: the window {w.window:g} s, rounded)"
+        return (f"windowed replay dt = {w.timestep * 1e3:.4g} ms, {how}: max end-of-window "
+                f"defect {w.window_defect:.3g}")  # fmt: skip
 
     def clamp_lines(self) -> list[str]:
         """One ``clamped: ...`` line per actuator and kind that left its range anywhere,
@@ -505,7 +515,8 @@ class Validation:
             "targets": [tg.to_json() for tg in self.targets],
             "loop_residual": _json_number(self.replay.loop_residual),
             "windowed_defect": None if w is None else _json_number(w.window_defect),
-            "window": None if w is None else w.window,
+            "window": None if w is None else w.window_used,  # as replayed: whole steps
+            "window_requested": None if w is None else w.window,
             "servo_replay_error": None
             if self.replay_servo is None
             else _json_number(self.replay_servo.error),
@@ -706,16 +717,25 @@ def check_thresholds(thresholds: dict[str, float] | None) -> dict[str, float]:
 def check_applicable(built, thresholds: dict[str, float] | None) -> None:
     """Refuse a threshold of a criterion the problem cannot have (ProblemError), before any
     solve or replay: ``target_error`` without a ``[[target]]``, ``constraint_violation``
-    without node rows (limits or passive joints). A threshold that no criterion reads would
-    otherwise be dropped without a word. The rest are checked once the figures exist."""
+    without node rows (limits or passive joints), ``loop_residual`` without an equality
+    constraint in the replay model (a tree: no loop, coupling or hold; the replay reads its
+    residual exactly when ``has_equalities``, at any step). A threshold that no criterion
+    reads would otherwise be dropped without a word. The rest (``tracking_error``) are
+    checked once the figures exist."""
     cons = getattr(built.objective, "constraints", None)
+
+    def no_equality() -> bool:  # compiles the replay model: only when the threshold is set
+        return not has_equalities(replay_model(built, DEFAULT_TIMESTEP)[0])
+
     absent = {
-        "target_error": (cons is None or not cons.target_list, "no [[target]]"),
-        "constraint_violation": (cons is None or not cons.node_rows,
+        "target_error": (lambda: cons is None or not cons.target_list, "no [[target]]"),
+        "constraint_violation": (lambda: cons is None or not cons.node_rows,
                                  "no hard limits or passive joints at the nodes"),
+        "loop_residual": (no_equality, "no loop, coupling or hold (no equality constraint "
+                                       "in its replay model)"),
     }  # fmt: skip
     for name in thresholds or {}:
-        if name in absent and absent[name][0]:
+        if name in absent and absent[name][0]():
             raise ProblemError(f"threshold {name!r}: problem {built.problem.name!r} has "
                                f"{absent[name][1]}, so no {name} criterion; expected a "
                                "threshold of a criterion it has")  # fmt: skip
@@ -774,7 +794,8 @@ def validate(
             (:func:`lienewton.harness.validation.stiffness.stable_timestep`; with
             implicitfast, 2 ms or the largest divisor of t_f below).
         torque_hold: "stage" (default), "midpoint" or "start" (:func:`replay`).
-        window: s between restarts of the windowed replay.
+        window: s between restarts of the windowed replay: at least one step dt, else
+            refused (WindowError) before any replay; rounded to whole steps.
         thresholds: overrides of :data:`THRESHOLDS`, by name.
         integrator: "rk4" (default) or "implicitfast" (MuJoCo's, damping implicit).
         tracking: run the tracking replay (the trackability criterion).
@@ -783,6 +804,8 @@ def validate(
     check_applicable(built, thresholds)
     if timestep is not None and not timestep > 0:
         raise ProblemError(f"timestep: got {timestep!r}, expected a positive time in s")
+    if timestep is not None:  # a window shorter than one step, refused before any work
+        bounds.window_steps(window, timestep)
     obj = built.objective
     t_f = obj.spline.t_f
     m0, notes = replay_model(built, DEFAULT_TIMESTEP, integrator)
@@ -797,6 +820,8 @@ def validate(
         timestep = stiff.stable_timestep(t_f, bound if integrator == "rk4" else math.inf)
     # before the first replay: at most MAX_REPLAY_STEPS steps at dt/2 (harness/validation/bounds)
     bounds.check_replay(t_f, timestep, "timestep" if source == "given" else "chosen timestep")
+    bounds.window_steps(window, timestep, "replay step" if source == "given" else
+                        "chosen replay step")  # fmt: skip
     track_step, fb, gains = timestep, None, None
     if tracking:
         fb, gains = track.feedback(built, x, m0, timestep)
