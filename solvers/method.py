@@ -23,8 +23,10 @@ for a method that supports constraints) in its signature. The function
   :func:`lienewton.solvers.augmented_lagrangian.augmented_lagrangian` with the same loop
   on every subproblem, if the method supports "constraints", and refuses the problem
   otherwise. The augmented-Lagrangian options (``ctol``, ``max_outer``, ``rho0``, ...) are
-  accepted by such a method for any problem and are ignored when it has no constraints
-  (a sweep can pass one set of options to constrained and unconstrained problems).
+  accepted by such a method for any problem, and checked, and have no effect when it has
+  no constraints (a sweep can pass one set of options to constrained and unconstrained
+  problems); the result then says so, in a note of its ``message`` ("options ctol, rho0
+  unused: the problem has no constraints", :attr:`Result.notes`).
 
 ``max_iter=None`` means 200·N (:data:`PER_PARAMETER`), the quasi-Newton default.
 """
@@ -44,7 +46,7 @@ from lienewton.solvers.errors import SolverError
 from lienewton.solvers.objective import Objective
 from lienewton.solvers.options_check import Rule, check_options, missing_rules
 from lienewton.solvers.registry import COMMON, MethodSpec, check_supports
-from lienewton.solvers.result import Result
+from lienewton.solvers.result import Result, unused_note, with_notes
 from lienewton.solvers.tracker import Callback, Tracker, check_settings
 
 PER_PARAMETER = 200
@@ -64,7 +66,7 @@ Common arguments (every method; :mod:`lienewton.solvers.method`):
 AL_DOC = """
 Constrained problems (``problem.constraints`` with m > 0) are solved by the augmented
 Lagrangian of :mod:`lienewton.solvers.augmented_lagrangian`, this method on every
-subproblem; its options (ignored without constraints):
+subproblem; its options (without constraints unused, which the result's message notes):
     ctol: Feasibility and complementarity tolerance per row (1e-6).
     max_outer: Outer iterations (50).
     rho0: Initial penalty (None: Birgin–Martínez's scaled formula).
@@ -247,7 +249,9 @@ def make_method(
                 exact_hessian="hess" in spec.needs,
                 **al_kw,
             )
-        return solve(problem, x0, tol, max_time, callback)
+        unused = set(options) & set(al)  # given, not used without constraints: say so
+        result = solve(problem, x0, tol, max_time, callback)
+        return with_notes(result, unused_note(unused)) if unused else result
 
     fn.__name__ = fn.__qualname__ = name
     fn.__module__ = module

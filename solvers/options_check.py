@@ -39,6 +39,39 @@ def is_real(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not _is_bool(value)
 
 
+def as_float(value: numbers.Real) -> float | None:
+    """``float(value)``, None for an integer beyond the float range (10**400 from the CLI's
+    TOML would raise OverflowError)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return None
+
+
+def digits(n: int) -> int:
+    """The number of decimal digits of ``n`` (without ``str``, which refuses > 4300)."""
+    n = abs(int(n))
+    d = max(1, int(n.bit_length() * math.log10(2)))  # d or d + 1 is right
+    return d + (n >= 10**d)
+
+
+SHOWN = 80  # characters of a refused value echoed in a message
+
+
+def shown(value: Any) -> str:
+    """A refused value for a one-line message: a huge integer by its size ("an integer of
+    401 digits (beyond the float range)"), a long repr cut to :data:`SHOWN` characters."""
+    if isinstance(value, numbers.Integral) and not _is_bool(value) and digits(value) > 20:
+        sign = "a negative " if value < 0 else "an "
+        beyond = " (beyond the float range)" if as_float(value) is None else ""
+        return f"{sign}integer of {digits(value)} digits{beyond}"
+    try:
+        text = repr(value)
+    except ValueError:  # an integer of more than 4300 digits inside a list
+        text = f"a {type(value).__name__} holding an integer too large to print"
+    return text if len(text) <= SHOWN else text[: SHOWN - 1] + "…"
+
+
 @dataclasses.dataclass(frozen=True)
 class Real:
     """A real number in an interval; open ends unless ``closed_low`` / ``closed_high``.
@@ -88,7 +121,8 @@ class Real:
             return False
         low = self.low if not isinstance(self.low, str) else None
         high = self.high if not isinstance(self.high, str) else None
-        return self._inside(float(value), low, high)  # NaN fails every comparison
+        x = as_float(value)  # an integer beyond the float range fits no rule
+        return x is not None and self._inside(x, low, high)  # NaN fails every comparison
 
     def related(self) -> tuple[str, ...]:
         """The options this rule's bounds name."""
@@ -98,22 +132,29 @@ class Real:
         """The bounds that name other options, given the (already checked) values."""
         if value is None or not self.related():
             return True
-        low = float(values[self.low]) if isinstance(self.low, str) else None
-        high = float(values[self.high]) if isinstance(self.high, str) else None
-        return self._inside(float(value), low, high)
+        low = as_float(values[self.low]) if isinstance(self.low, str) else None
+        high = as_float(values[self.high]) if isinstance(self.high, str) else None
+        x = as_float(value)
+        return x is not None and self._inside(x, low, high)
 
 
 @dataclasses.dataclass(frozen=True)
 class Count:
-    """An integer (not a bool; 3.0 is refused, a loop would take it for a count) ≥ ``low``."""
+    """An integer (not a bool; 3.0 is refused, a loop would take it for a count) ≥ ``low``,
+    and ≤ ``high`` when given (a count handed to C code, e.g. a 32-bit int)."""
 
     low: int = 1
+    high: int | None = None
 
     def describe(self, values: Mapping[str, Any] | None = None) -> str:
+        if self.high is not None:
+            return f"an integer in [{self.low}, {self.high}]"
         return "a positive integer" if self.low == 1 else f"an integer >= {self.low}"
 
     def check(self, value: Any) -> bool:
-        return isinstance(value, numbers.Integral) and not _is_bool(value) and value >= self.low
+        if not isinstance(value, numbers.Integral) or _is_bool(value):
+            return False
+        return value >= self.low and (self.high is None or value <= self.high)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,7 +209,7 @@ Rule = Real | Count | Flag | Choice | RealArray
 
 def _refuse(method: str, name: str, rule: Rule, value: Any, values: Mapping | None) -> NoReturn:
     raise SolverError(f"method {method!r}: {name} must be {rule.describe(values)}, "
-                      f"got {value!r}")  # fmt: skip
+                      f"got {shown(value)}")  # fmt: skip
 
 
 def check_options(

@@ -303,13 +303,23 @@ class Registry:
                 f"unknown method {name!r}; valid methods: {valid}, "
                 "or a callable with the same signature"
             )
-        if not entry.working:
-            raise SolverError(
-                f"method {name!r} ({entry.target} from {entry.origin or 'unknown origin'}) "
-                f"cannot be used: {entry.error}"
-            )
+        why = self.failure(name)
+        if why is not None:
+            raise SolverError(why)
         assert entry.spec is not None
         return entry.spec
+
+    def failure(self, name: str, noun: str = "method") -> str | None:
+        """Why a registered ``name`` cannot be used, one line: "method 'x' is registered
+        (module:SPEC from dist 1.0) but failed to load, so it cannot be used:
+        ModuleNotFoundError: ..." (``noun``: "solver" for the command line); None for a
+        working entry or an unregistered name (that is an unknown one)."""
+        entry = self.entry(name)
+        if entry is None or entry.working:
+            return None
+        return (f"{noun} {name!r} is registered ({entry.target} from "
+                f"{entry.origin or 'unknown origin'}) but failed to load, so it cannot be "
+                f"used: {entry.error}")  # fmt: skip
 
 
 def discover() -> list[importlib.metadata.EntryPoint]:
@@ -354,6 +364,12 @@ def get(name: str) -> MethodSpec:
         SolverError: unknown or broken (:meth:`Registry.spec`).
     """
     return registry().spec(name)
+
+
+def load_failure(name: str, noun: str = "method") -> str | None:
+    """Why the registered ``name`` failed to load (:meth:`Registry.failure`); None if it
+    works or is not registered. The command line's "unknown solver" is for the latter."""
+    return registry().failure(name, noun)
 
 
 def list_methods() -> tuple[MethodEntry, ...]:

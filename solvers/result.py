@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -117,8 +118,12 @@ class Result:
         stopped_by: for a ``CONVERGED`` run that a method's own stopping test ended (a
             plugin's: IPOPT's, a scipy method's), that test and its tolerances, which
             replace ``status.message`` in ``message``; "" when our test ended it.
-        message: ``status.message`` (or ``stopped_by``), then ``detail`` (set
-            automatically).
+        notes: One line each about the run that is neither its status nor its detail, kept
+            instead of printed: a distinct warning an external method (scipy) raised,
+            with its count; options given that had no effect (the augmented Lagrangian's
+            on a problem without constraints). Empty for most runs.
+        message: ``status.message`` (or ``stopped_by``), then ``detail``, then the
+            ``notes`` (set automatically).
         success: True only for ``Status.CONVERGED`` (set automatically). A constrained run
             reports CONVERGED only when stationarity, feasibility (≤ ctol) and
             complementarity (≤ ctol) all hold, so ``success`` implies all three; INFEASIBLE
@@ -153,12 +158,15 @@ class Result:
     outer_iterations: int = 0
     worst_constraint: str = ""
     stopped_by: str = ""
+    notes: tuple[str, ...] = ()
     message: str = dataclasses.field(init=False)
     success: bool = dataclasses.field(init=False)
 
     def __post_init__(self) -> None:
         # Derived, so that they can never disagree with ``status``.
+        object.__setattr__(self, "notes", tuple(self.notes))
         text = self.ended_by + (f": {self.detail}" if self.detail else "")
+        text += f" (notes: {'; '.join(self.notes)})" if self.notes else ""
         object.__setattr__(self, "message", text)
         object.__setattr__(self, "success", self.status is Status.CONVERGED)
 
@@ -167,3 +175,15 @@ class Result:
         """The test that really ended the run: ``stopped_by``, else ``status.message``
         (``message`` without the ``detail``)."""
         return self.stopped_by or self.status.message
+
+
+def with_notes(result: Result, *notes: str) -> Result:
+    """``result`` with ``notes`` added (its ``message`` rebuilt); itself without any."""
+    return dataclasses.replace(result, notes=result.notes + notes) if notes else result
+
+
+def unused_note(names: Iterable[str]) -> str:
+    """The note of options given that a run without constraints does not use."""
+    names = sorted(names)
+    what = "option" if len(names) == 1 else "options"
+    return f"{what} {', '.join(names)} unused: the problem has no constraints"

@@ -32,7 +32,7 @@ from lienewton.solvers.bounds import Box
 from lienewton.solvers.errors import SolverError
 from lienewton.solvers.line_search import ROUNDOFF
 from lienewton.solvers.objective import Hessian, Objective
-from lienewton.solvers.options_check import Count, Real
+from lienewton.solvers.options_check import Count, Real, shown
 from lienewton.solvers.result import IterationRecord, Result, Status
 
 Callback = Callable[[IterationRecord, np.ndarray], "bool | None"]
@@ -58,9 +58,9 @@ def check_settings(tol: float, max_iter: int, criterion: str) -> None:
         raise SolverError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
     # the type first (options_check's rules): "abc" > 0 raises TypeError, True > 0 holds
     if not Real(0, finite=False).check(tol):
-        raise SolverError(f"tol must be a positive real number, got {tol!r}")
+        raise SolverError(f"tol must be a positive real number, got {shown(tol)}")
     if not Count(0).check(max_iter):
-        raise SolverError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+        raise SolverError(f"max_iter must be a non-negative integer, got {shown(max_iter)}")
 
 
 def start_point(problem: Objective, x0: np.ndarray | None) -> tuple[Box, np.ndarray]:

@@ -143,7 +143,8 @@ def test_ipopt_statuses_and_refusals(paper):
     # a budget spent at once ends at x0 after its evaluation, whatever the machine's speed
     spent = solvers.minimize(obj, "ipopt", max_time=1e-12)
     assert spent.status is Status.BUDGET_EXHAUSTED and spent.nit == 0
-    with pytest.raises(SolverError, match="IPOPT refused option no_such_option=1"):
+    # refused by our check against IPOPT's option list, before IPOPT sees (and prints) it
+    with pytest.raises(SolverError, match="no_such_option is not an option of the installed"):
         solvers.minimize(obj, "ipopt", no_such_option=1)
     # IPOPT's own tolerance, passed through: it stops by its own test, and says so
     loose = solvers.minimize(obj, "ipopt", tol=1e-14, ipopt_tol=1e-3, dual_inf_tol=10.0)

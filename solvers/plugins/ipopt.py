@@ -63,8 +63,15 @@ Mapping of IPOPT's return status (what counts as converged):
 
 Options: any IPOPT option by its name (``--option mu_strategy=adaptive``,
 ``[options.ipopt]``), except ``tol`` (ours; IPOPT's is ``ipopt_tol``) and ``max_iter``
-(ours is passed on). Defaults that differ from IPOPT's: ``print_level`` 0 and ``sb``
-"yes" (silent; IPOPT prints to the process's stdout), ``bound_relax_factor`` 0 (IPOPT
+(ours is passed on, at most 2³¹ − 1 to IPOPT), and except the options that make IPOPT
+read or write a file (``output_file``, ``option_file_name``, ``hsllib``, ...). Each is
+checked against the installed IPOPT's own option list, its type and range, before
+anything is evaluated (:mod:`lienewton.solvers.plugins.ipopt_options`): a bad one is
+refused with one line of ours and IPOPT prints nothing; an integer for a real option is
+passed as a float (``ipopt_tol=1``). Defaults that differ from IPOPT's: ``print_level``
+0 and ``sb`` "yes" (silent; IPOPT prints to the process's stdout, so a ``print_level``
+above 0 shows IPOPT's own log there), ``option_file_name`` "" (no ``ipopt.opt`` of the
+working directory is read), ``bound_relax_factor`` 0 (IPOPT
 widens every bound by 1e-8 relative by default, which on the closed chain gave a J
 2.7e-8 below the box's optimum: :mod:`lienewton.harness.bench.casadi_peer`), and with
 constraints ``constr_viol_tol`` = ``ctol`` (default 1e-6, in each row's units, as for
@@ -103,16 +110,20 @@ from lienewton.solvers.constraints import (
     constraints_of,
     row_extents,
 )
-from lienewton.solvers.options_check import Real
+from lienewton.solvers.options_check import Real, shown
 from lienewton.solvers.plugins.evaluations import PointCache, lower_structure, lower_values
+from lienewton.solvers.plugins.ipopt_options import INT_MAX, checked
 from lienewton.solvers.plugins.kkt import DEFAULT_CTOL, KKT, kkt, kkt_converged
+from lienewton.solvers.result import unused_note, with_notes
 
 NAME = "ipopt"
 MAX_ITER = 3000  # IPOPT's own default
 # The smallest positive normal float: the tolerance of a Tracker that only books a
 # constrained run (its own test knows nothing of feasibility; ours is kkt_converged).
 BOOKING_TOL = np.finfo(float).tiny
-DEFAULTS: dict[str, Any] = {"print_level": 0, "sb": "yes", "bound_relax_factor": 0.0}
+# option_file_name "": IPOPT would otherwise read ./ipopt.opt, options nobody gave here.
+DEFAULTS: dict[str, Any] = {"print_level": 0, "sb": "yes", "bound_relax_factor": 0.0,
+                            "option_file_name": ""}  # fmt: skip
 # IPOPT's own convergence test (its documented defaults, IPOPT 3.14 options reference):
 # the scaled NLP error below ``tol`` and the unscaled dual infeasibility, constraint
 # violation and complementarity below these; named in a CONVERGED result it ended.
@@ -381,7 +392,7 @@ def _add_options(nlp: _Problem, options: dict[str, Any]) -> None:
             value = "yes" if value else "no"
         try:
             nlp.add_option(key, value)
-        except TypeError:
+        except (TypeError, OverflowError):
             raise SolverError(
                 f"IPOPT refused option {key}={value!r}: unknown name or invalid value "
                 "(see IPOPT's options reference)"
@@ -423,11 +434,17 @@ def ipopt(
             IPOPT set-up or internal error.
     """
     options = dict(options)
+    ctol_given = "ctol" in options
     ctol = options.pop("ctol", DEFAULT_CTOL)
     if not Real(0).check(ctol):  # the type before ">" (options_check's rule)
         raise SolverError(f"method 'ipopt': ctol must be a positive finite real number, got "
-                          f"{ctol!r}")  # fmt: skip
+                          f"{shown(ctol)}")  # fmt: skip
     ctol = float(ctol)
+    if "ipopt_tol" in options:
+        options["tol"] = options.pop("ipopt_tol")
+    # checked against the installed IPOPT's options before anything is evaluated, so that
+    # IPOPT never prints its own refusal (solvers/plugins/ipopt_options.py)
+    options = checked(options, {"tol": "ipopt_tol"})
     iters = MAX_ITER if max_iter is None else int(max_iter)
     cons = constraints_of(problem)
     kw = dict(method=NAME, tol=tol, max_iter=iters, criterion=criterion, max_time=max_time,
@@ -440,11 +457,9 @@ def ipopt(
         jac = _Jacobian(cons, tracker.x0, int(problem.n), problem.bandwidth)
     violations: list[float | None] = []
     nlp = _Problem(tracker, cache, cons, sides, jac, ctol, violations)
-    settings = {**DEFAULTS, "max_iter": iters}
+    settings = {**DEFAULTS, "max_iter": min(iters, INT_MAX)}  # ours counts beyond C's int
     if cons is not None:
         settings["constr_viol_tol"] = ctol
-    if "ipopt_tol" in options:
-        settings["tol"] = options.pop("ipopt_tol")
     settings.update(options)
     _add_options(nlp, settings)
 
@@ -471,7 +486,9 @@ def ipopt(
         return _finish(tracker, nlp, status, "")
 
     result = tracker.run(loop)  # a budget spent inside IPOPT ends it here
-    return result if cons is None else _constrained(result, nlp, cons)
+    if cons is None:  # ctol given: checked, unused, and said so
+        return with_notes(result, unused_note(["ctol"])) if ctol_given else result
+    return _constrained(result, nlp, cons)
 
 
 def _ipopt_status(info: dict, nlp: _Problem, ctol: float) -> tuple[Status, str]:

@@ -46,20 +46,52 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
+import scipy
 import scipy.optimize
 import scipy.sparse
 
 from lienewton.solvers import MethodSpec, Result, SolverError, Status, Tracker
 from lienewton.solvers.constraints import RowSides, constraints_of
+from lienewton.solvers.options_check import Choice, Count, Flag, Real, Rule, check_options
 from lienewton.solvers.plugins.evaluations import PointCache, to_dense, to_sparse
 from lienewton.solvers.plugins.kkt import DEFAULT_CTOL, KKT, kkt, kkt_converged
+from lienewton.solvers.result import unused_note, with_notes
 
 PER_PARAMETER = 200
 BOOKING_TOL = np.finfo(float).tiny  # a Tracker that only books (see ipopt.BOOKING_TOL)
+INT_MAX = 2**31 - 1  # L-BFGS-B's counts are C ints
+# Every option's valid values (scipy 1.17's checks and documentation), checked before the
+# run: a value scipy would take for a crash (gtol="abc", 10**400) is one line of ours.
+RULES: dict[str, Rule] = {
+    "ctol": Real(0),
+    "gtol": Real(0, closed_low=True),
+    "xtol": Real(0, closed_low=True),
+    "ftol": Real(0, closed_low=True),
+    "barrier_tol": Real(0, closed_low=True),
+    "initial_trust_radius": Real(0),
+    "max_trust_radius": Real(0),
+    "eta": Real(0, 0.25, closed_low=True),
+    "inexact": Flag(),
+    "c1": Real(0, "c2"),
+    "c2": Real("c1", 1),
+    "initial_tr_radius": Real(0),
+    "initial_constr_penalty": Real(0),
+    "initial_barrier_parameter": Real(0),
+    "initial_barrier_tolerance": Real(0),
+    "factorization_method": Choice(("NormalEquation", "AugmentedSystem", "QRFactorization",
+                                    "SVDFactorization")),  # fmt: skip
+    "maxcor": Count(1, INT_MAX),
+    "maxls": Count(1, INT_MAX),
+    "maxfun": Count(1, INT_MAX),
+}
+RELATED = {"c1": 1e-4, "c2": 0.9}  # scipy's defaults, for the bound c1 < c2 of the one given
+SCIPY_DIR = Path(scipy.__file__).resolve().parent
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,6 +193,7 @@ class _Run:
         self.kkt: KKT | None = None
         self.stop: Status | None = None
         self.violations: list[float] = []
+        self.notes: tuple[str, ...] = ()  # scipy's warnings (:func:`_minimize`)
 
     def record(self, x: np.ndarray, lam: np.ndarray | None = None) -> Status | None:
         f, g = self.cache.grad(x)
@@ -240,6 +273,30 @@ def _nonlinear_constraint(cons, tracker: Tracker) -> scipy.optimize.NonlinearCon
     )  # fmt: skip
 
 
+def _minimize(run: _Run, **kw: Any) -> Any:
+    """``scipy.optimize.minimize(**kw)`` with scipy's warnings kept, not printed: each
+    distinct one (category and text) becomes one note of the run, with its count
+    (``run.notes``, also when the run ends by an exception: the budget); a warning from
+    elsewhere (our objective's) is issued again as it came, to the filters in force."""
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.filterwarnings("always", module=r"scipy\.")  # every one counted
+            return scipy.optimize.minimize(**kw)
+    finally:  # the filters restored: the others meet the caller's filters and display
+        counts: dict[str, int] = {}
+        for w in caught:
+            if Path(w.filename).resolve().is_relative_to(SCIPY_DIR):
+                text = " ".join(f"{w.category.__name__}: {w.message}".split())
+                counts[text] = counts.get(text, 0) + 1
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        run.notes = tuple(
+            f"scipy {run.adapter.scipy_name}: {text}" + (f" ({n} times)" if n > 1 else "")
+            for text, n in counts.items()
+        )  # fmt: skip
+
+
 def _status(adapter: Adapter, res) -> tuple[Status, str]:
     """Our status for scipy's result (module docstring), and the detail naming it."""
     detail = f"scipy {adapter.scipy_name}: {res.message}"
@@ -272,6 +329,9 @@ def _method(adapter: Adapter) -> Callable[..., Result]:
                 f"unknown option(s) {', '.join(sorted(unknown))} for method "
                 f"{adapter.name!r}; valid: {', '.join(valid)}"
             )
+        options0 = set(options)
+        related = {k: v for k, v in RELATED.items() if k in adapter.options}
+        check_options(adapter.name, RULES, {**related, **options}, given=options)
         options = dict(options)
         ctol = float(options.pop("ctol", DEFAULT_CTOL))
         cons = constraints_of(problem)
@@ -295,8 +355,8 @@ def _method(adapter: Adapter) -> Callable[..., Result]:
                 kw["bounds"] = scipy.optimize.Bounds(tracker.box.lower, tracker.box.upper)
             if cons is not None:
                 kw["constraints"] = [_nonlinear_constraint(cons, tracker)]
-            res = scipy.optimize.minimize(
-                x0=tracker.x0, method=adapter.scipy_name, callback=run.callback,
+            res = _minimize(
+                run, x0=tracker.x0, method=adapter.scipy_name, callback=run.callback,
                 options={**options, "maxiter": 2 * iters + 1}, **kw,
             )  # fmt: skip
             if run.stop is not None:  # our test or a limit ended it
@@ -313,9 +373,9 @@ def _method(adapter: Adapter) -> Callable[..., Result]:
                     status, detail, by = mine, "", ""  # our test decided there
             return run.finish(status, detail, by)
 
-        result = tracker.run(loop)
-        if cons is None:
-            return result
+        result = with_notes(tracker.run(loop), *run.notes)
+        if cons is None:  # ctol given: checked, unused, and said so
+            return with_notes(result, unused_note(["ctol"])) if "ctol" in options0 else result
         return _constrained(result, run, cons)
 
     fn.__name__ = fn.__qualname__ = adapter.name
