@@ -555,6 +555,8 @@ def test_existing_csv_needs_resume_or_force(capsys, serial_csv, tmp_path):
     grid = serial_csv.parent / "grid.toml"
     out = tmp_path / "results.csv"
     shutil.copy(serial_csv, out)
+    # with its iterations: the report at the end refuses runs without theirs
+    shutil.copy(sweeps.companions(serial_csv)["iterations"], sweeps.companions(out)["iterations"])
     original = out.read_bytes()
     code, _, err = sweep_cli(capsys, grid, "--out", out)
     assert code == 2

@@ -69,13 +69,16 @@ ROWS = [
 #   eps 1e-6 (J - 1 <= 9e-6): newton at it 3 (10 fev), bfgs never (1.001).
 # s1: J_best = 3 (bfgs, which did not claim convergence), J0 = 20, J0 - J_best = 17.
 #   newton never gets below 5: never; bfgs at it 1 (4 fev) for both eps.
-# s2: no iterates at all (an error row, and a bfgs run without history): never.
+# s2: newton an error row (no iterates), bfgs never stationary (its J falls, the test
+#   fails): never.
 # s4: J_best = 2, both at it 1; bfgs passes the J test but is not stationary: never.
 ITERATIONS = {
     "p|newton|m5|k3|q10|s0": [(0, 10.0, 1), (1, 4.0, 3), (2, 1.0001, 6), (3, 1.0, 10)],
     "p|bfgs|m5|k3|q10|s0": [(0, 10.0, 1), (1, 2.0, 2), (2, 1.005, 4), (3, 1.001, 5)],
     "p|newton|m5|k3|q10|s1": [(0, 20.0, 1), (1, 5.0, 4), (2, 5.0, 30)],
     "p|bfgs|m5|k3|q10|s1": [(0, 20.0, 1), (1, 3.0, 4)],
+    # every run that is not an error has its history (sweep-report refuses one without)
+    "p|bfgs|m5|k3|q10|s2": [(0, 10.0, 1), (1, 6.0, 20), (2, 4.0, 35), (3, 3.0, 50)],
     "p|newton|m5|k3|q10|s3": [(0, 9.0, 1), (1, 0.5, 40)],  # incomplete instance: left out
     "p|newton|m5|k3|q10|s4": [(0, 10.0, 1), (1, 2.0, 8)],
     "p|bfgs|m5|k3|q10|s4": [(0, 10.0, 1), (1, 2.0, 6)],

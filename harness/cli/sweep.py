@@ -30,7 +30,8 @@ FAILED_RUNS_EXIT = 1
         "--workers",
         type=int,
         metavar="N",
-        help="local worker processes (default 1: serial, in this process)",
+        help="local worker processes (default 1: serial, in this process; at most "
+        f"{sweeps.WORKERS_PER_CPU} per CPU, and no more than the runs to do are started)",
     ),
     arg(
         "--scheduler",
@@ -102,8 +103,6 @@ def _sweep(args: argparse.Namespace) -> int:
             f"note: {outcome.missing_histories} run(s) of {outcome.path} have no rows in "
             f"{outcome.iterations} (written before it existed)"
         )
-    if outcome.foreign:
-        print(f"note: {outcome.foreign} row(s) of {outcome.path} are not runs of this sweep")
     counts = ", ".join(f"{n} {status}" for status, n in outcome.statuses.items()) or "none"
     print(
         f"{outcome.total} runs ({outcome.ran} run now, {outcome.skipped} already done): "

@@ -508,6 +508,9 @@ def write_report(results_csv: str | Path, iterations_csv: str | Path | None = No
     files = companions(results_csv)
     iterations_csv = Path(iterations_csv) if iterations_csv else files["iterations"]
     for p, what in ((results_csv, "results"), (iterations_csv, "iterations")):
+        if p.is_dir():  # "no such file" would send the user looking for a missing path
+            raise SweepError(f"{p}: is a directory; expected the sweep's {what} CSV "
+                             f"(e.g. {p / f'{what}.csv'})")  # fmt: skip
         if not p.is_file():
             raise SweepError(f"{p}: no such file; expected the sweep's {what} CSV")
     results = read_results(results_csv)

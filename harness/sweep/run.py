@@ -31,7 +31,12 @@ holder's pid, and a lock left by a killed sweep is released by the kernel and ta
 
 Resuming: with ``resume`` the run ids already in the CSV are skipped, error rows
 included (delete a row to have it run again); a torn last line left by a kill is cut
-off first, and the iterations of runs without a row are dropped (they run again).
+off first, and the iterations of runs without a row are dropped (they run again).  The
+CSV must be this sweep's: a row whose run id is not a run of this grid refuses the
+resume before anything is changed (the run id is the sweep's identity in the CSV: the
+settings outside it, ``tol``, ``criterion``, ``max_iter``, ``max_time``,
+``perturbation`` and ``[options]``, are not recorded, so a sweep file edited in those
+keys between a run and its resume is not detected: give such a sweep another output).
 Without ``resume`` an existing CSV is an error unless ``force`` starts it anew.  Ctrl-C
 stops the workers and raises :class:`SweepInterrupted`; every finished row is already
 on disk, and the recording is brought up to date first.
@@ -89,6 +94,9 @@ from lienewton.harness.sweep.store import (  # noqa: F401  (re-exported)
     read_results,
 )
 
+# --workers above this many per CPU is refused: local workers are processes, and far more
+# of them than CPUs only adds memory and start-up time (the cap says so, with the numbers).
+WORKERS_PER_CPU = 4
 CHECKPOINT_RUNS = 10  # runs between two rewrites of the recording ...
 CHECKPOINT_S = 30.0  # ... or seconds, whichever comes first
 
@@ -165,7 +173,8 @@ class SweepOutcome:
         ran: runs executed now.
         statuses: status -> count over the grid's rows in the CSV.
         discarded_bytes: size of a torn last line dropped on resume.
-        foreign: run ids in the CSV that are not in this grid (kept).
+        foreign: rows in the CSV that are not runs of this grid (always 0 now: such a
+            CSV is refused on resume, and without it the CSV starts anew).
         iterations: the iterations CSV.
         dropped_iterations: its rows dropped on resume (runs without a results row).
         missing_histories: non-error runs in the results CSV without iterations (a CSV
@@ -215,7 +224,9 @@ def run_sweep(
         out: the CSV, anywhere (the command line's ``--out``); default the sweep's
             ``output`` key, which must stay inside the working directory
             (:func:`output_path`).
-        workers: 1 runs in this process, serially; more uses a spawn process pool.
+        workers: 1 runs in this process, serially; more uses a spawn process pool, of at
+            most as many processes as runs to do (the log line says when that caps it);
+            above :data:`WORKERS_PER_CPU` × ``os.cpu_count()`` it is refused.
         scheduler: address of a Dask scheduler; runs there instead (``workers`` unused).
         resume: skip the run ids already in the CSV (a torn last line is dropped).
         force: start an existing CSV anew.
@@ -227,15 +238,22 @@ def run_sweep(
             plotting a large sweep costs the calling process some seconds and memory).
 
     Raises:
-        SweepError: the CSV exists without ``resume``/``force``, or is not a sweep CSV;
-            the cluster is unreachable; the ``output`` key leaves the working directory.
+        SweepError: the CSV exists without ``resume``/``force``, or is not a sweep CSV,
+            or (``resume``) holds runs of another grid; the cluster is unreachable; the
+            ``output`` key leaves the working directory, ``out`` does not end in .csv;
+            ``workers`` is above its cap.
         OutputLocked: another sweep holds the output's lock (:mod:`.lock`; its pid named).
         SweepInterrupted: on Ctrl-C, after the pool is stopped (finished rows are kept).
     """
     if resume and force:
         raise SweepError("--resume and --force exclude each other: finish the CSV, or redo it")
-    if not (isinstance(workers, int) and workers >= 1):
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise SweepError(f"--workers: got {workers!r}, expected an integer >= 1")
+    cpus = os.cpu_count() or 1
+    cap = WORKERS_PER_CPU * cpus
+    if workers > cap:  # a typo, not a plan: each worker is a process
+        why = f"{WORKERS_PER_CPU} x the {cpus} CPUs os.cpu_count() reports"
+        raise SweepError(f"--workers: got {workers}, expected at most {cap} ({why})")
     path = output_path(sweep, out)
     with output_lock(path):  # before any file is opened, truncated or resumed
         return _run_locked(sweep, path, workers=workers, scheduler=scheduler, resume=resume,
@@ -246,7 +264,8 @@ def run_sweep(
 def output_path(sweep: Sweep, out: str | os.PathLike | None) -> Path:
     """The results CSV, resolved as the OS resolves it (so ``a/../dd`` creates no ``a``).
 
-    ``out`` (the command line's ``--out``) may name any path.  Without it the sweep file's
+    ``out`` (the command line's ``--out``) may name any path ending in ``.csv`` (the rule
+    of the ``output`` key; not a directory).  Without it the sweep file's
     ``output`` key (relative to the working directory) is used, and it must stay inside the
     working directory: an absolute path, or one that leaves it through ``..`` or a symbolic
     link, is refused (a sweep file from elsewhere must not write files anywhere; give such
@@ -256,7 +275,14 @@ def output_path(sweep: Sweep, out: str | os.PathLike | None) -> Path:
         SweepError: naming the sweep file, the key and what was expected.
     """
     if out is not None:
-        return Path(out).resolve()
+        # the rule of the file's ``output`` key: the companions are named after a .csv
+        if not str(out).endswith(".csv"):
+            raise SweepError(f"--out: got {str(out)!r}, expected a path ending in .csv")
+        resolved = Path(out).resolve()
+        if resolved.is_dir():
+            raise SweepError(f"--out: {str(out)!r} is a directory; expected the results "
+                             f"CSV's path (e.g. {resolved / 'results.csv'})")  # fmt: skip
+        return resolved
     if sweep.output:
         root, given = Path.cwd().resolve(), Path(sweep.output)
         resolved = (root / given).resolve()
@@ -279,7 +305,7 @@ def _run_locked(sweep: Sweep, path: Path, *, workers: int, scheduler: str | None
     files = companions(path)
     runs = sweep.runs()
     ids = {s.run_id for s in runs}
-    results = ResultsFile(path, resume=resume, force=force)
+    results = ResultsFile(path, resume=resume, force=force, runs=ids, source=sweep.source)
     try:
         iterations = IterationsFile(files["iterations"], resume=resume, keep=set(results.done))
     except BaseException:
@@ -287,11 +313,17 @@ def _run_locked(sweep: Sweep, path: Path, *, workers: int, scheduler: str | None
         raise
     done_before = results.done & ids
     todo = [s for s in runs if s.run_id not in results.done]
+    # No more pool workers than runs to do (the pool would start no more processes
+    # anyway: one run per worker is in flight); the log line says so when it caps.
+    pool = min(workers, max(len(todo), 1))
+    capped = ""
+    if todo and pool < workers:
+        capped = f" (--workers {workers}, capped at the {len(todo)} run(s) to do)"
     if log is not None:
         where = (
             f"on Dask at {scheduler}"
             if scheduler is not None
-            else f"on {workers} local workers"
+            else f"on {pool} local worker{'s' if pool > 1 else ''}{capped}"
             if workers > 1
             else "in-process"
         )
@@ -351,7 +383,10 @@ def _run_locked(sweep: Sweep, path: Path, *, workers: int, scheduler: str | None
     interrupted = False
     try:
         with ctrl_c:
-            run_specs(todo, sink, workers=workers, scheduler=scheduler, poll=ctrl_c.check)
+            # a pool stays a pool (crash isolation) even for one run: at least 2 slots,
+            # of which it starts only as many processes as it has runs
+            slots = max(pool, 2) if workers > 1 else 1
+            run_specs(todo, sink, workers=slots, scheduler=scheduler, poll=ctrl_c.check)
     except KeyboardInterrupt:
         interrupted = True
     finally:

@@ -32,10 +32,15 @@ from typing import Any
 from lienewton import solvers
 from lienewton.dynamics.build import build
 from lienewton.harness import multistart
-from lienewton.harness.sweep.spec import RunSpec, SweepError, one_line, start_point
+from lienewton.harness.sweep.spec import (
+    ERROR_STATUS,
+    RunSpec,
+    SweepError,
+    one_line,
+    start_point,
+)
 from lienewton.harness.validation.stationarity import measure_result
 
-ERROR_STATUS = "error"
 HISTORY = "history"  # the row key of a run's per-iterate history (not a CSV column)
 
 # One thread for BLAS/OpenMP and numba in every pool or Dask worker.  Several workers

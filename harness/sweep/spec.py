@@ -14,7 +14,8 @@ A sweep file is TOML.  Every key, with its default (all but ``problems`` and
     degree = [3]                  # spline degree; default: each problem's own
     points_per_span = [10]        # Gauss–Legendre nodes per knot span; default: the problem's
     seeds = [0, 1]                # start points, default [0] (see below)
-    perturbation = 0.1            # σ of the start perturbation, rad (hinges) or m (slides)
+    perturbation = 0.1            # σ of the start perturbation, rad (hinges) or m (slides);
+                                  # refused where unused: starts > 1, or every seed 0
     starts = 1                    # starting points per run (multi-start, see below)
     criterion = "relative"        # stopping test: "relative" (tol × max(1, |J|)) or
                                   # "absolute"; default per problem (below)
@@ -54,27 +55,32 @@ the method declares (``lienewton solvers`` lists them; a method taking ``**optio
 accepts any), never one of minimize's own keywords (``tol``, ``max_iter``, ``max_time``
 are the sweep's keys), and is checked when the file is read; the values (any TOML value
 but a table) are passed to every run of that solver (``solvers.minimize(...,
-options=...)``) and are not part of the run id.
+options=...)``) and are not part of the run id.  The values of lienewton's own methods
+(the built-ins and the ipopt and scipy adapters) are checked when the file is read too,
+by the method's own checks (those ``solve --option`` meets; :func:`_check_values`), each
+key alone and then the table together; a plugin's values are checked by its runs.
 
 Start points: seed 0 is the problem's own x0 (its ``[initial_guess]`` or the even
 spacing between start and end).  Seed k > 0 is
 ``clip(x0 + numpy.random.default_rng(k).normal(0.0, perturbation, n), lower, upper)``,
-so every solver of a grid point starts from the same perturbed point.
+so every solver of a grid point starts from the same perturbed point.  ``perturbation``
+applies only there: given with ``starts`` > 1 (below) or with no seed > 0 it is refused,
+naming the key and why, rather than ignored.
 
 Multi-start: with ``starts = K`` (K > 1; an integer, not a grid axis: every run of the
 sweep is one) each run is :func:`lienewton.harness.multistart.multistart` of its solver
 from K starting points, the run's seed seeding their perturbations (start 0 is always the
 problem's own x0, start 1 the minimum-jerk guess, starts k >= 2 seeded bumps of the two;
-``perturbation`` is not used), ``max_time`` per start.  The row is the multi-start as one
-run: ``status``, ``converged``, ``cost``, ``grad_norm`` those of its kept run (the
-converged start with the lowest J; if none converged, the start with the lowest best J,
-not converged), ``best_cost`` the lowest J any start reached; ``iterations``, ``nfev``,
-``ngev``, ``nhev`` and ``wall_time_s`` the sums over the starts (the work the multi-start
-did), ``time_to_best_s`` the time from the first start to the kept start's best point;
-``message`` ends with the distinct minima found (``K starts: M distinct minima, J a to
-b``).  Its history in ``iterations.csv`` is the starts' histories one after another, the
-iteration numbers, evaluation counts and times running on from start to start (so it has
-``iterations`` + K rows).  The run id ends in ``|K<K>`` (e.g.
+``perturbation`` is not used, so the key is refused), ``max_time`` per start. The row is
+the multi-start as one run: ``status``, ``converged``, ``cost``, ``grad_norm`` those of
+its kept run (the converged start with the lowest J; if none converged, the start with
+the lowest best J, not converged), ``best_cost`` the lowest J any start reached;
+``iterations``, ``nfev``, ``ngev``, ``nhev`` and ``wall_time_s`` the sums over the starts
+(the work the multi-start did), ``time_to_best_s`` the time from the first start to the
+kept start's best point; ``message`` ends with the distinct minima found (``K starts: M
+distinct minima, J a to b``). Its history in ``iterations.csv`` is the starts' histories
+one after another, the iteration numbers, evaluation counts and times running on from
+start to start (so it has ``iterations`` + K rows). The run id ends in ``|K<K>`` (e.g.
 ``two_link|newton|m9|k3|q10|s0|K4``), so a resumed sweep never mixes rows of another K.
 """
 
@@ -95,9 +101,11 @@ from lienewton.harness.tolerance import CRITERIA, default_tolerance
 from lienewton.models import problem as problems
 from lienewton.models import toml_check as check
 from lienewton.models.errors import LieNewtonError, ProblemError
+from lienewton.solvers.errors import SolverError
 
 DEFAULT_MAX_TIME = 60.0  # s per run
 DEFAULT_PERTURBATION = 0.1  # rad (hinges) or m (slides)
+ERROR_STATUS = "error"  # the status of a run that raised (it has no history)
 _KEYS = {
     "name",
     "description",
@@ -300,6 +308,22 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
     if criterion is not None and criterion not in CRITERIA:
         raise check.error(where, "criterion", check.described(criterion),
                           " or ".join(repr(c) for c in CRITERIA))  # fmt: skip
+    perturbation = check.positive(
+        where, "perturbation", data.get("perturbation", DEFAULT_PERTURBATION), zero=True
+    )
+    if "perturbation" in data:  # given where no start uses it: refused, not ignored
+        if starts > 1:
+            raise check.error(where, "perturbation",
+                              f"{check.described(data['perturbation'])} with starts = {starts}",
+                              "no 'perturbation' key when starts > 1 (a multi-start draws its "
+                              "own start points: the problem's x0, the minimum-jerk guess and "
+                              "seeded bumps of the two; it does not use perturbation)")  # fmt: skip
+        if not any(seeds):
+            raise check.error(where, "perturbation",
+                              f"{check.described(data['perturbation'])} with seeds = "
+                              f"{list(seeds)}", "a seed > 0 in 'seeds' for it to perturb, or "
+                              "no 'perturbation' key (seed 0 starts from the problem's own "
+                              "x0, unperturbed)")  # fmt: skip
     return Sweep(
         name=name,
         source=where,
@@ -309,9 +333,7 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
         degree=axes["degree"],
         points_per_span=axes["points_per_span"],
         seeds=seeds,
-        perturbation=check.positive(
-            where, "perturbation", data.get("perturbation", DEFAULT_PERTURBATION), zero=True
-        ),
+        perturbation=perturbation,
         tol=check.positive(where, "tol", data["tol"]) if "tol" in data else None,
         criterion=criterion,
         max_iter=max_iter,
@@ -322,8 +344,21 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
     )
 
 
-# minimize()'s own keywords: never a method option (the sweep's keys set them).
-_COMMON = ("tol", "max_iter", "criterion", "max_time", "callback", "output", "gauss_newton")
+# minimize()'s own keywords that a sweep key sets (the rest of solvers.registry.COMMON,
+# e.g. callback, gauss_newton, no sweep sets at all).
+_SWEEP_SET = ("tol", "max_iter", "criterion", "max_time")
+
+
+class _Reached(Exception):
+    """The method read its problem: it had checked its options and accepted them."""
+
+
+class _Probe:
+    """A stand-in problem for :func:`_check_values`: its first use ends the call, so the
+    method runs its own option checks and nothing else (no objective, no evaluation)."""
+
+    def __getattr__(self, name: str) -> Any:
+        raise _Reached
 
 
 def _frozen(value: Any) -> Any:
@@ -348,10 +383,12 @@ def _parse_options(
         declared = solvers.registry.get(solver).options
         pairs = []
         for name, value in opts.items():
-            if name in _COMMON:
+            if name in solvers.registry.COMMON:
+                why = (f"{name!r} is set by the sweep's own key" if name in _SWEEP_SET else
+                       f"{name!r} is one of minimize's own keywords, which a sweep does not "
+                       "set")  # fmt: skip
                 raise check.error(where, f"{key}.{name}", "a method option",
-                                  f"one of the method's options; {name!r} is set by the "
-                                  "sweep's own key")  # fmt: skip
+                                  f"one of the method's options; {why}")  # fmt: skip
             if declared is not None and name not in declared:
                 raise check.error(where, f"{key}.{name}", "an unknown option",
                                   f"one of {solver!r}'s options: "
@@ -359,8 +396,39 @@ def _parse_options(
             if isinstance(value, dict):
                 raise check.error(where, f"{key}.{name}", "a table", "a TOML value")
             pairs.append((name, _frozen(value)))
+        _check_values(where, solver, pairs)
         out.append((solver, tuple(pairs)))
     return tuple(out)
+
+
+def _check_values(where: str, solver: str, pairs: list[tuple[str, Any]]) -> None:
+    """The option values, checked now by the method's own checks (those ``solve
+    --option`` meets: :mod:`lienewton.solvers.options_check`'s rules, which
+    ``make_method`` applies before the run touches its problem), not at run time as error
+    rows.  The method is called on a :class:`_Probe`, which ends the call once the checks
+    have passed.  Each option alone first (the message names its key), then the table
+    (bounds naming another option: c2 in (c1, 1)).  Only lienewton's own methods are
+    called so: a plugin's function may do anything before it reads its problem, so its
+    values are checked by its runs (its keys were checked above)."""
+    spec = solvers.registry.get(solver)
+    if not solvers.registry.is_ours(spec):
+        return
+
+    def call(options: dict[str, Any], key: str) -> None:
+        try:
+            spec.fn(_Probe(), None, **options)
+        except _Reached:
+            return
+        except SolverError as e:
+            raise ProblemError(f"{where}: key {key!r}: {e}") from None
+        except (TypeError, ValueError) as e:  # an adapter's float(value) before the problem
+            raise ProblemError(f"{where}: key {key!r}: method {solver!r} refused the value: "
+                               f"{type(e).__name__}: {e}") from None  # fmt: skip
+
+    for name, value in pairs:
+        call({name: value}, f"options.{solver}.{name}")
+    if len(pairs) > 1:
+        call(dict(pairs), f"options.{solver}")
 
 
 def load_sweep(path: str | os.PathLike) -> Sweep:

@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from lienewton.harness.report.folder import atomic_write
-from lienewton.harness.sweep.spec import SweepError, one_line
+from lienewton.harness.sweep.spec import ERROR_STATUS, SweepError, one_line
 
 COLUMNS: tuple[str, ...] = (
     "run_id", "problem", "solver", "control_points", "degree", "points_per_span", "seed",
@@ -152,13 +152,19 @@ def _complete_prefix(data: bytes) -> int:
     return data.rstrip(b"\0").rfind(b"\n") + 1
 
 
-def _check_header(path: Path, data: bytes, columns: Sequence[str] = COLUMNS) -> None:
+# The remedy a header mismatch names when ``lienewton sweep --resume`` hit it (a reader,
+# e.g. ``sweep-report``, has no --out or --force: its message names none).
+RESUME_HINT = "; give `lienewton sweep` another --out, or --force to start it anew"
+
+
+def _check_header(path: Path, data: bytes, columns: Sequence[str] = COLUMNS,
+                  hint: str = "") -> None:  # fmt: skip
     first = data[: data.find(b"\n") + 1]
     if first != _header(columns):
         got = first.decode(errors="replace").strip()
         raise SweepError(
             f"{path}: not a sweep CSV of this version: header {got!r}, expected "
-            f"{','.join(columns)!r}; give another --out or --force"
+            f"{','.join(columns)!r}{hint}"
         )
 
 
@@ -177,9 +183,18 @@ def read_results(path: str | os.PathLike):
 
 
 class ResultsFile:
-    """The CSV, opened for appending: each row is written, flushed and fsync'ed at once."""
+    """The CSV, opened for appending: each row is written, flushed and fsync'ed at once.
 
-    def __init__(self, path: Path, *, resume: bool, force: bool):
+    Args:
+        runs: on ``resume``, the run ids of the sweep resuming (``source`` names its
+            file): a CSV holding any other run is refused before anything in it changes.
+            The CSV has no column naming its sweep; a run id names its grid point
+            (problem, solver, spline, quadrature, seed, starts), so a row of another grid
+            is another sweep's.  None (a caller that knows the file) checks nothing.
+    """
+
+    def __init__(self, path: Path, *, resume: bool, force: bool,
+                 runs: set[str] | None = None, source: str = "") -> None:  # fmt: skip
         self.path = path
         self.discarded = 0  # bytes of a torn last line dropped on resume
         self.done: set[str] = set()
@@ -194,15 +209,22 @@ class ResultsFile:
             data = path.read_bytes()
             keep = _complete_prefix(data)
             if keep:
-                _check_header(path, data)
+                _check_header(path, data, hint=RESUME_HINT)
+                self.done = set(read_results(path)["run_id"])  # a torn tail is not read
+            foreign = sorted(self.done - runs) if runs is not None else []
+            if foreign:  # before the torn tail is cut: another sweep's file stays as it is
+                more = f" (and {len(foreign) - 1} more)" if len(foreign) > 1 else ""
+                raise SweepError(
+                    f"{path}: --resume: run id {foreign[0]!r}{more} is not a run of the sweep "
+                    f"{source or 'resuming'}; expected the results CSV of this sweep"
+                    f"{RESUME_HINT}"
+                )
             if keep < len(data):
                 with open(path, "r+b") as fh:
                     fh.truncate(keep)
                     fh.flush()
                     os.fsync(fh.fileno())
                 self.discarded = len(data) - keep
-            if keep:
-                self.done = set(read_results(path)["run_id"])
         self._fh = open(path, "ab" if resume else "wb")  # closed in close()
         if self._fh.tell() == 0:
             self._write(_header())
@@ -369,10 +391,15 @@ def _read_csv(path: str | os.PathLike, columns, dtypes: dict, what: str):
 
 
 def check_iterations(results, iterations, results_path, iterations_path) -> None:
-    """The iterations CSV belongs to the results CSV: every run id it holds has a results
-    row, except the run of its last write, which a kill between the two appends leaves
-    without one.  (An iterations CSV of another sweep of the same grid has the same run ids
-    and passes; a sweep's rows are deterministic but for the timing columns.)
+    """The iterations CSV belongs to the results CSV, both ways.
+
+    Every run id it holds has a results row, except the run of its last write, which a
+    kill between the two appends leaves without one.  And every results row that is not
+    an error and made iterations (``iterations`` > 0) has its rows: the sweep writes them
+    before the results row, so a run without them means a truncated or foreign file, and
+    the profiles would count that run unsolved (it never reached any J level).  (An
+    iterations CSV of another sweep of the same grid has the same run ids and passes; a
+    sweep's rows are deterministic but for the timing columns.)
 
     Raises:
         SweepError: naming both files and the first run id at fault.
@@ -388,6 +415,19 @@ def check_iterations(results, iterations, results_path, iterations_path) -> None
         raise SweepError(
             f"{iterations_path}: run id {foreign[0]!r} (and {len(foreign) - 1} more) has no "
             f"row in {results_path}; expected the iterations CSV of the same sweep"
+        )
+    have = set(seen)
+    made = results["iterations"].fillna(0) > 0
+    need = results.loc[(results["status"] != ERROR_STATUS) & made.astype(bool)]
+    lacking = [r for r in dict.fromkeys(need["run_id"]) if r not in have]
+    if lacking:
+        row = need.loc[need["run_id"] == lacking[0]].iloc[0]
+        more = f" (and {len(lacking) - 1} more)" if len(lacking) > 1 else ""
+        raise SweepError(
+            f"{iterations_path}: no rows for run id {lacking[0]!r}{more} of {results_path} "
+            f"(status {row['status']} after {int(row['iterations'])} iterations); expected "
+            "every run that is not an error to have its iterations (the complete iterations "
+            "CSV of the same sweep)"
         )
 
 
@@ -416,7 +456,10 @@ class IterationsFile:
         if resume and path.exists() and path.stat().st_size > 0:
             data = path.read_bytes()
             cut = _complete_prefix(data)
-            frame = read_iterations(path)
+            try:
+                frame = read_iterations(path)
+            except SweepError as e:  # refused on --resume: name the sweep's remedy
+                raise SweepError(f"{e}{RESUME_HINT}") from None
             mine = frame["run_id"].isin(keep)
             self.dropped = int((~mine).sum()) + (1 if cut < len(data.rstrip(b"\0")) else 0)
             if self.dropped or cut < len(data):
