@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import mujoco
+
 from lienewton.harness.cli import mujoco_messages
 from lienewton.harness.cli.app import main
 from lienewton.harness.cli.mujoco_messages import PREFIX
@@ -23,7 +25,11 @@ def test_a_mujoco_warning_is_one_line_on_stderr_and_writes_no_log_file(tmp_path,
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(mujoco_messages, "_seen", set())  # once per process, not per test
     monkeypatch.setattr(mujoco_messages, "_pending", [])
+    before = mujoco.get_mju_user_warning()
     assert main(["solve", "nan.toml"]) == 0
+    # the command's handler was the command's: the process's own is back, nothing kept
+    assert mujoco.get_mju_user_warning() is before
+    assert not mujoco_messages._seen and not mujoco_messages._pending
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.startswith(PREFIX)]
     assert lines == [PREFIX + "XML contains a 'NaN'. Please check it carefully."], err

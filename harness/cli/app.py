@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -122,6 +123,20 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+# 128 + SIGPIPE, the status a shell gives a command its reader stopped listening to
+BROKEN_PIPE_EXIT = 141
+
+
+def _silence_stdout() -> None:
+    """Point file descriptor 1 at the null device, so that the interpreter's final flush
+    of a closed pipe raises nothing more (the Python docs' recipe for SIGPIPE)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # stdout is not a real file
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -137,22 +152,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     from lienewton.models.errors import LieNewtonError
     from lienewton.solvers.errors import SolverError
 
-    try:
-        if args.command not in MUJOCO_FREE:
-            mujoco_messages.route_warnings()
-        if args.command in KERNEL_COMMANDS:
-            from lienewton.dynamics import warmup
+    with mujoco_messages.routed(args.command not in MUJOCO_FREE):
+        try:
+            if args.command in KERNEL_COMMANDS:
+                from lienewton.dynamics import warmup
 
-            warmup.warm_up()
-        code = int(args.handler(args))
-    except (LieNewtonError, SolverError) as exc:
-        mujoco_messages.drop()
-        if args.debug:
-            raise
-        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
-        return ERROR_EXIT
-    mujoco_messages.flush()
-    return code
+                warmup.warm_up()
+            code = int(args.handler(args))
+        except BrokenPipeError:  # the reader closed stdout (``| head``): stop quietly
+            mujoco_messages.drop()
+            _silence_stdout()
+            return BROKEN_PIPE_EXIT
+        except (LieNewtonError, SolverError) as exc:
+            mujoco_messages.drop()
+            if args.debug:
+                raise
+            print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
+            return ERROR_EXIT
+        mujoco_messages.flush()
+        return code
 
 
 if __name__ == "__main__":

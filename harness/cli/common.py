@@ -10,7 +10,10 @@ parser from that list.  This module imports no command module, so imports go one
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+import contextlib
+import os
+import sys
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,6 +29,44 @@ class UsageError(LieNewtonError):
 
 
 Handler = Callable[[argparse.Namespace], int]
+
+
+@contextlib.contextmanager
+def stdout_to_stderr(enabled: bool = True) -> Iterator[None]:
+    """Python's and the C libraries' stdout (file descriptor 1) go to stderr inside: a
+    ``--json`` command's stdout carries its one JSON object, and a compiled solver (IPOPT's
+    ``print_level``) or MuJoCo writes to the descriptor, past ``sys.stdout``.  Where the
+    descriptors cannot be moved (stdout not a real file), only ``sys.stdout`` is."""
+    if not enabled:
+        yield
+        return
+    with contextlib.redirect_stdout(sys.stderr):
+        try:
+            sys.__stdout__.flush() if sys.__stdout__ is not None else None
+            saved = os.dup(1)
+        except (OSError, ValueError):
+            yield
+            return
+        try:
+            os.dup2(2, 1)
+            yield
+        finally:
+            try:
+                sys.stderr.flush()
+                _flush_c_stdio()  # what C buffered for descriptor 1 goes to stderr too
+            finally:
+                os.dup2(saved, 1)
+                os.close(saved)
+
+
+def _flush_c_stdio() -> None:
+    """fflush(NULL): the C library's buffered streams, written before descriptor 1 moves."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C library to ask (not on this platform)
+        pass
 
 
 @dataclass(frozen=True)

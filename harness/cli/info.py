@@ -363,8 +363,15 @@ def describe(path: str, ignore: Sequence[str] = ()) -> ModelInfo:
     from lienewton.models.mjcf_compile import compile_model
 
     p = Path(path)
-    if not p.is_file():
+    expected = "expected a model file (an MJCF .xml or a URDF)"
+    if p.is_dir():
+        raise ModelError(f"{path}: a folder; {expected}")
+    if p.exists() and not p.is_file():
+        raise ModelError(f"{path}: not a regular file; {expected}")
+    if not p.exists():
         raise ModelError(f"{path}: model file not found")
+    if p.suffix.lower() == ".toml":
+        raise ModelError(f"{path}: a problem file; {expected}, {_problem_model(p)}")
     # One compile serves the listing, the findings and the loader (it was three: 2 min for
     # a 3000-link URDF); the size cap and the number checks run inside it.
     compiled = compile_model(str(p))
@@ -528,6 +535,21 @@ def info_record(info: ModelInfo) -> dict[str, Any]:
         "usable": info.usable,
         "verdict": info.verdict(),
     }
+
+
+def _problem_model(path: Path) -> str:
+    """Where a problem file's model is, for the refusal of ``info PROBLEM.toml``."""
+    import tomllib
+
+    try:
+        model = tomllib.loads(path.read_text(encoding="utf-8")).get("mjcf")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        model = None
+    if not isinstance(model, str):
+        return "such as the file its 'mjcf' key names"
+    if not model.startswith(problems.PACKAGE_PREFIX) and not Path(model).is_absolute():
+        model = str(path.parent / model)
+    return f"such as its model: lienewton info {model}"
 
 
 def _resolve(name: str) -> str:

@@ -6,13 +6,17 @@ its own handler before a command that may touch MuJoCo runs (:func:`route_warnin
 distinct warning is kept, and printed once as ``lienewton: MuJoCo warning: …`` on stderr
 when the command ends (:func:`flush`). A command that ends in an error prints that one
 line alone (:func:`drop`): the error names what was wrong (e.g. a NaN in the MJCF, which
-MuJoCo warns of and the loader refuses). The Python API leaves MuJoCo's handler alone: it
-is the caller's process.
+MuJoCo warns of and the loader refuses). The handler is the command's: :func:`routed`
+puts the one it found back when the command returns, so a process that runs ``main()``
+and then MuJoCo itself (a test, a notebook) keeps its own. The Python API leaves MuJoCo's
+handler alone: it is the caller's process.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
+from collections.abc import Iterator
 
 PREFIX = "lienewton: MuJoCo warning: "
 _seen: set[str] = set()
@@ -24,6 +28,25 @@ def route_warnings() -> None:
     import mujoco
 
     mujoco.set_mju_user_warning(warn)
+
+
+@contextlib.contextmanager
+def routed(enabled: bool = True) -> Iterator[None]:
+    """:func:`route_warnings` inside, and the handler found before it back afterwards,
+    with nothing kept (:func:`drop`'s and :func:`flush`'s lines belong to this command)."""
+    if not enabled:
+        yield
+        return
+    import mujoco
+
+    before = mujoco.get_mju_user_warning()
+    route_warnings()
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(before)
+        _seen.clear()
+        _pending.clear()
 
 
 def warn(text: str) -> None:

@@ -104,10 +104,14 @@ def parse_solvers(text: str) -> list[str]:
         raise UsageError(f"--solvers: no solver given; valid solvers: {', '.join(solvers.METHODS)}")
     for name in names:
         if name not in solvers.METHODS:
-            raise UsageError(
-                f"unknown solver {name!r}; valid solvers: {', '.join(solvers.METHODS)}, or all"
-            )
-    return list(dict.fromkeys(names))
+            from lienewton.harness.cli.solve import unknown_solver_error
+
+            raise unknown_solver_error(name, ", or all")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise UsageError(f"--solvers: {', '.join(map(repr, twice))} given more than once; "
+                         "expected each solver once")  # fmt: skip
+    return names
 
 
 def _safe_name(text: str) -> str:
@@ -386,15 +390,23 @@ def print_summary(writer, budget: float, found: dict | None = None) -> None:
         print(verdict_line(p))
 
 
-def check_starts(starts: int, seed: int) -> None:
-    """UsageError unless 1 <= ``starts`` <= MAX_STARTS and ``seed`` >= 0."""
+def check_starts(starts: int, seed: int | None) -> int:
+    """The seed of the starts (0 when not given): UsageError unless 1 <= ``starts`` <=
+    MAX_STARTS, and ``seed`` >= 0 given only with starts > 1 (it seeds their bumps; one
+    start is the problem's guess, which it would not touch)."""
     from lienewton.harness import multistart
 
     if not 1 <= starts <= multistart.MAX_STARTS:
         raise UsageError(f"--starts: got {starts}, expected an integer from 1 to "
                          f"{multistart.MAX_STARTS}")  # fmt: skip
+    if seed is None:
+        return 0
     if seed < 0:
         raise UsageError(f"--seed: got {seed}, expected an integer >= 0")
+    if starts == 1:
+        raise UsageError(f"--seed {seed}: given with one start, which is the problem's own "
+                         "guess and uses no seed; expected --starts K > 1 with it")  # fmt: skip
+    return seed
 
 
 def settings_section(names: Sequence[str], budget: float, solve_time: float, note: str = "",
@@ -482,7 +494,7 @@ PROGRESS_ARG = arg(
         help=f"starting points per solver (default: {DEFAULT_STARTS}; the problem's guess, a "
              "minimum-jerk guess, seeded bumps of both); each solver's best converged run is "
              "shown, and the report says when the starts disagree; the budget is per start"),
-    arg("--seed", type=int, default=0, metavar="S",
+    arg("--seed", type=int, default=None, metavar="S",
         help="seed of the --starts perturbations (default: 0)"),
     arg("--criterion", choices=tolerance.CRITERIA, help=CRITERION_HELP),
     arg("--tol", type=float, metavar="X",
@@ -492,12 +504,15 @@ PROGRESS_ARG = arg(
     OPTION_ARG,
 )  # fmt: skip
 def _report(args: argparse.Namespace) -> int:
+    if args.quick and args.budget is not None:  # report's --quick sets the budget, no more
+        raise UsageError(f"--quick with --budget {args.budget:g}: --quick only sets the budget "
+                         f"per run ({QUICK_BUDGET:g} s); expected one of the two")  # fmt: skip
     budget = check_budget(args.budget, args.quick)
     if args.tol is not None and not (math.isfinite(args.tol) and args.tol > 0):
         raise UsageError(f"--tol: got {args.tol!r}, expected a finite number > 0")
     names = parse_solvers(args.solvers)
     options = parse_options(args.option, names)
-    check_starts(args.starts, args.seed)
+    args.seed = check_starts(args.starts, args.seed)
     out = args.out if args.out is not None else REPORTS_DIR / _first_name(args.problems[0])
     shown = ", ".join(Path(g).stem if g.endswith(".toml") else g for g in args.problems)
     outcome = run_report(

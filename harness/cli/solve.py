@@ -10,7 +10,6 @@ converging (its result is still printed), 2 a user error.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import sys
 from collections.abc import Sequence
@@ -21,7 +20,13 @@ import numpy as np
 from lienewton import models, solvers
 from lienewton.dynamics.build import BuiltProblem, build
 from lienewton.harness import output
-from lienewton.harness.cli.common import NOT_CONVERGED_EXIT, UsageError, arg, command
+from lienewton.harness.cli.common import (
+    NOT_CONVERGED_EXIT,
+    UsageError,
+    arg,
+    command,
+    stdout_to_stderr,
+)
 from lienewton.harness.cli.options import OPTION_ARG, parse_options
 from lienewton.harness.tolerance import (  # noqa: F401 (the names stay importable from here)
     OTHER_TOLERANCE,
@@ -29,6 +34,7 @@ from lienewton.harness.tolerance import (  # noqa: F401 (the names stay importab
     default_tolerance,  # (criterion, tol) per problem file: one rule for every command
 )
 from lienewton.models import problem as problems
+from lienewton.models.errors import ProblemError
 
 COMPARE_MAX_TIME = 60.0  # s per run, so that the finite-difference methods cannot run forever
 
@@ -57,25 +63,59 @@ def _load(args: argparse.Namespace):
     ``args.criterion`` and ``args.tol`` to the problem's defaults where not given."""
     problem = problems.load_problem(args.problem)
     args.criterion, args.tol = default_tolerance(problem, args.criterion, args.tol)
-    changes = {}
-    if args.control_points is not None:
-        changes["control_points"] = args.control_points
-    if args.degree is not None:
-        changes["degree"] = args.degree
+    changes, flags = spline_overrides(problem, args.control_points, args.degree)
     # build warms up the kernels the solve calls (warmup.kernels_for_structure): before any
     # solver's clock
-    return build(problem.replace(**changes) if changes else problem)
+    try:
+        return build(problem.replace(**changes) if changes else problem)
+    except ProblemError as e:
+        if flags and "key 'spline." in str(e):  # the file's key, as the flags changed it
+            raise ProblemError(f"{e} (with {flags} from the command line)") from None
+        raise
+
+
+def spline_overrides(problem, control_points: int | None, degree: int | None
+                     ) -> tuple[dict, str]:  # fmt: skip
+    """(``Problem.replace`` changes, the flags as given) of ``--control-points`` and
+    ``--degree``.  A file that gives ``[spline] spans`` keeps its spans under a new degree:
+    its control points are derived again (m = (S − 1)(degree − continuity) + degree + 1,
+    by the builder), not kept from the file's degree, which would change S."""
+    changes: dict = {}
+    flags = []
+    if control_points is not None:
+        changes["control_points"] = control_points
+        flags.append(f"--control-points {control_points}")
+    if degree is not None:
+        changes["degree"] = degree
+        flags.append(f"--degree {degree}")
+        if control_points is None and problem.spans is not None:
+            changes["control_points"] = None
+    return changes, " ".join(flags)
 
 
 def _check_solvers(names: Sequence[str]) -> list[str]:
+    """``names`` if each is a method, once: else the UsageError of
+    :func:`unknown_solver_error`, or of a repeated name."""
     for name in names:
         if name not in solvers.METHODS:
-            entry = solvers.registry.registry().entry(name)  # a broken plugin: say why
-            why = "" if entry is None else f" (broken: {entry.target}: {entry.error})"
-            raise UsageError(
-                f"unknown solver {name!r}{why}; valid solvers: {', '.join(solvers.METHODS)}"
-            )
+            raise unknown_solver_error(name)
+    twice = sorted({n for n in names if list(names).count(n) > 1})
+    if twice:
+        raise UsageError(f"--solvers: {', '.join(map(repr, twice))} given more than once; "
+                         "expected each solver once")  # fmt: skip
     return list(names)
+
+
+def unknown_solver_error(name: str, extra: str = "") -> UsageError:
+    """The error of a solver name that is not a method: a plugin that is installed but
+    failed to load says so, with its entry point and error; any other name is unknown.
+    ``extra`` is appended to the list of valid names (e.g. ", or all")."""
+    valid = f"valid solvers: {', '.join(solvers.METHODS)}{extra}"
+    entry = solvers.registry.registry().entry(name)
+    if entry is not None:
+        return UsageError(f"solver {name!r} is installed but broken: it failed to load "
+                          f"({entry.target}: {entry.error}); {valid}")  # fmt: skip
+    return UsageError(f"unknown solver {name!r}; {valid}")
 
 
 def _check_limits(args: argparse.Namespace) -> None:
@@ -160,14 +200,14 @@ def _problems(args: argparse.Namespace) -> int:
              "guess, seeded bumps of both; see lienewton.harness.multistart), list every "
              "distinct minimum, warn when they disagree and keep the best converged run "
              "(default: 1; --max-time applies per start; with --json: key 'starts')"),
-    arg("--seed", type=int, default=0, metavar="S",
+    arg("--seed", type=int, default=None, metavar="S",
         help="seed of the --starts perturbations (default: 0; same seed, same starts)"),
 )  # fmt: skip
 def _solve(args: argparse.Namespace) -> int:
     (solver,) = _check_solvers([args.solver])
     _check_limits(args)
     # In JSON mode stdout carries the one object only: stray prints go to stderr.
-    quiet = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
+    quiet = stdout_to_stderr(args.json)  # IPOPT's log too, past sys.stdout
     if args.refine is not None:
         _check_refine(args.refine)
     _check_starts(args)
@@ -339,13 +379,10 @@ def _refine(built: BuiltProblem, solver: str, args: argparse.Namespace, starts=N
 
 
 def _check_starts(args: argparse.Namespace) -> None:
-    from lienewton.harness import multistart
+    """``--starts`` and ``--seed`` as ``report`` checks them; ``args.seed`` gets its default."""
+    from lienewton.harness.cli.report import check_starts
 
-    if not 1 <= args.starts <= multistart.MAX_STARTS:
-        raise UsageError(f"--starts: got {args.starts}, expected an integer from 1 to "
-                         f"{multistart.MAX_STARTS}")  # fmt: skip
-    if args.seed < 0:
-        raise UsageError(f"--seed: got {args.seed}, expected an integer >= 0")
+    args.seed = check_starts(args.starts, args.seed)
 
 
 def _multistart(built: BuiltProblem, solver: str, args: argparse.Namespace,

@@ -70,6 +70,7 @@ from lienewton.harness.report.staging import (
     ReportExistsError,
     ReportFolderError,
     Staging,
+    check_exists,
     check_target,
     target_of,
 )
@@ -105,13 +106,7 @@ FIXED_FILES = (RESULTS_CSV, ITERATIONS_CSV, RECORDING, SUMMARY)  # in every repo
 
 def check_report_folder(folder: Path, force: bool) -> None:
     """ReportExistsError if ``folder`` exists and ``force`` is false, or is not a folder."""
-    if folder.exists() and not folder.is_dir():  # --force never replaces a file
-        raise ReportExistsError(f"report folder {folder} exists and is not a folder; expected "
-                                "a folder (or a path that does not exist yet)")  # fmt: skip
-    if folder.exists() and not force:
-        raise ReportExistsError(
-            f"report folder {folder} already exists; use --force (force=True) to overwrite it"
-        )
+    check_exists(folder, force)
 
 
 # --------------------------------------------------------------------------- atomic files

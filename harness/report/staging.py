@@ -105,6 +105,19 @@ def _probe(folder: Path) -> None:
         ) from None
 
 
+def check_exists(folder: Path, force: bool) -> None:
+    """ReportExistsError if ``folder`` is a file, or a folder that exists while ``force``
+    is false (the command line's ``--force``, the API's ``force=True``)."""
+    if folder.exists() and not folder.is_dir():  # --force never replaces a file
+        raise ReportExistsError(f"report folder {folder} exists and is not a folder; expected "
+                                "a folder (or a path that does not exist yet)")  # fmt: skip
+    if folder.exists() and not force:
+        raise ReportExistsError(
+            f"report folder {folder} already exists; expected a new folder, or force to "
+            "replace it (--force on the command line, force=True from Python)"
+        )
+
+
 def check_target(folder: Path, force: bool, fixed: Iterable[str]) -> None:
     """Refuse, before any work, a report folder that cannot be written as asked.
 
@@ -119,13 +132,7 @@ def check_target(folder: Path, force: bool, fixed: Iterable[str]) -> None:
         ReportFolderError: not a folder, the working directory or above it, files in the
             way that no manifest lists, or not writable.
     """
-    if folder.exists() and not folder.is_dir():  # --force never replaces a file
-        raise ReportExistsError(f"report folder {folder} exists and is not a folder; expected "
-                                "a folder (or a path that does not exist yet)")  # fmt: skip
-    if folder.exists() and not force:
-        raise ReportExistsError(
-            f"report folder {folder} already exists; use --force (force=True) to overwrite it"
-        )
+    check_exists(folder, force)
     cwd = Path.cwd().resolve()
     if folder == cwd or folder in cwd.parents or folder == folder.parent:
         raise ReportFolderError(
