@@ -20,6 +20,8 @@ from lienewton.models.errors import ProblemError
 from lienewton.models.problem import load_problem
 from lienewton.solvers.errors import SolverError
 
+ROOT = Path(__file__).resolve().parents[1]
+
 NEWTON = 'name = "a"\nproblems = ["two_link"]\nsolvers = ["newton"]\n'
 BFGS = 'name = "b"\nproblems = ["two_link"]\nsolvers = ["bfgs"]\nmax_iter = 3\n'
 RUN_ID = "two_link|newton|m9|k3|q10|s0"
@@ -293,3 +295,23 @@ def test_report_of_a_directory_says_it_is_one(capsys, converged, tmp_path):
         f"{folder}: is a directory; expected the sweep's iterations CSV "
         f"(e.g. {folder / 'iterations.csv'})"))  # fmt: skip
     assert snapshot(folder) == before
+
+
+def test_the_degree_axis_keeps_a_files_spans(tmp_path):
+    """A problem file with ``[spline] spans = 8, continuity = 1`` under ``degree = [3, 4,
+    5]``: each run has 8 spans, m = 7·(k − 1) + k + 1 (as ``solve --degree``), and the
+    built spline says so; a ``control_points`` axis still wins."""
+    text = (ROOT / "models" / "robots" / "cartpole.toml").read_text().replace("spans = 32",
+                                                                           "spans = 8")
+    (tmp_path / "cp8.toml").write_text(text)
+    (tmp_path / "s.toml").write_text('problems = ["cp8.toml"]\nsolvers = ["newton"]\n'
+                                     "degree = [3, 4, 5]\n")  # fmt: skip
+    runs = sweeps.load_sweep(tmp_path / "s.toml").runs()
+    assert [(r.degree, r.control_points) for r in runs] == [(3, 18), (4, 26), (5, 34)]
+    for r in runs:
+        p = r.problem.replace(control_points=r.control_points, degree=r.degree)
+        spline = build(p).objective.spline
+        assert len(spline.spans) == 8 and spline.degree == r.degree
+    (tmp_path / "s.toml").write_text('problems = ["cp8.toml"]\nsolvers = ["newton"]\n'
+                                     "degree = [4]\ncontrol_points = [29]\n")  # fmt: skip
+    assert [r.control_points for r in sweeps.load_sweep(tmp_path / "s.toml").runs()] == [29]
