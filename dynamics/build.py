@@ -7,7 +7,9 @@ into a :class:`lienewton.dynamics.objective.TrajectoryObjective`, in named steps
    actuation, the moment matrix A of the cost's forces (:func:`_actuation`);
 2. the structure: a closed chain (:func:`_closed_chain`), a tree with couplings
    (:func:`_couplings`) or a plain tree, and its independent joints (:func:`_structure`);
-3. the end poses (:func:`_end_poses`), the force weights and soft limits
+3. the end poses (:func:`_end_poses`: ``[end]`` may leave out a passive joint or one a
+   target's frame moves with, :func:`_target_joints`), the keys that would name a joint
+   ``[hold]`` keeps still refused (:func:`_check_still`), the force weights and soft limits
    (:func:`_force_terms`), the external torques (:func:`_external_torques`), the
    control-point bounds (:func:`_bounds`);
 4. the spline and its quadrature (:func:`_spline`), the initial guess
@@ -20,7 +22,9 @@ into a :class:`lienewton.dynamics.objective.TrajectoryObjective`, in named steps
    ``[[target]]`` rows (:func:`_targets`); then the objective itself (:func:`_objective`),
    refused if J is not finite at x0 (:func:`_check_finite`), if a row that no free
    parameter moves is violated (:func:`_check_constraints`), or if the equalities
-   over-determine it (:func:`_check_determined`).
+   over-determine it (:func:`_check_determined`).  What the problem's modes leave out of
+   the model's limits, and how hard limits on redundant actuators act, are recorded as
+   :attr:`BuiltProblem.notes` and :attr:`BuiltProblem.infeasible_notes` for the CLI.
 
 Under-actuated trees (issue 24).  A tree whose actuators reach fewer motions than it has
 independent joints (:func:`actuation`: rank M < d, M = A E) has *passive* directions N
@@ -239,6 +243,12 @@ class BuiltProblem:
         hold: held joint -> value, SI units.
         actuation: a tree's :class:`Actuation` (its passive rows, issue 24); None for a
             closed chain.
+        notes: one line each for what the problem's modes leave out of the plan that the
+            model declares (a URDF's velocity limits with ``[limits] joints = "soft"``);
+            the CLI prints them (:meth:`notes_after`).
+        infeasible_notes: one line each to print after a run that ends ``infeasible``:
+            why such an end may not mean the motion is infeasible (hard limits on the fixed
+            weighted minimum-norm split of redundant actuators).
     """
 
     objective: TrajectoryObjective
@@ -249,6 +259,17 @@ class BuiltProblem:
     actuated_names: tuple[str, ...]
     hold: Mapping[str, float]
     actuation: Actuation | None = None
+    notes: tuple[str, ...] = ()
+    infeasible_notes: tuple[str, ...] = ()
+
+    def notes_after(self, result) -> tuple[str, ...]:
+        """The lines to print after ``result`` (a :class:`~lienewton.solvers.result.Result`
+        of this problem), one ``note: ...`` each: :attr:`notes`, then
+        :attr:`infeasible_notes` when the run ended ``infeasible``."""
+        from lienewton.solvers.result import Status
+
+        extra = self.infeasible_notes if result.status is Status.INFEASIBLE else ()
+        return self.notes + extra
 
     @property
     def underactuated(self) -> bool:
@@ -315,8 +336,10 @@ def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     else:
         act = None
         _check_closed_chain_actuated(problem, model, loop, where)
-    q0, qf = _end_poses(problem, model, loop, names, where, act)
+    moved = _target_joints(problem, model, loop, coupled, names, where)
+    q0, qf = _end_poses(problem, model, loop, names, where, act, moved)
     free_end = np.isnan(qf)  # joints a target or passivity frees (not in [end])
+    _check_still(problem, model, coupled, A, act_names, alias, where)
     w, lim_lo, lim_hi = _force_terms(problem, model, holds, act_names, alias, where)
     tau_ext = _external_torques(problem, model, where)
     lo, hi = _bounds(problem, model, loop, coupled, names, q0, qf, where)
@@ -325,8 +348,9 @@ def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     stage, cost, coupled = _stage_and_cost(problem, model, loop, coupled, A,
                                            (w, lim_lo, lim_hi), tau_ext, (q0, qf), threads,
                                            where, act)  # fmt: skip
+    notes: dict[str, list[str]] = {"notes": [], "infeasible_notes": []}
     spec = _constraints(problem, model, loop, coupled, stage, A, (act_names, alias), spline,
-                        where, act)  # fmt: skip
+                        where, act, notes)  # fmt: skip
     obj = _objective(problem, stage, spline, quad, (q0, qf), cost, (lo, hi), x0, names,
                      (free_end, spec), where)  # fmt: skip
     _check_determined(problem, obj, act, where)
@@ -337,7 +361,8 @@ def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     _check_finite(obj, problem, where)
     _check_constraints(obj, where)
     return BuiltProblem(obj, model, problem, loop, coupled, tuple(act_names),
-                        {c.name: c.a0 for c in holds}, act)  # fmt: skip
+                        {c.name: c.a0 for c in holds}, act,
+                        **{k: tuple(v) for k, v in notes.items()})  # fmt: skip
 
 
 def _load_model(problem: Problem, where: str) -> Model:
@@ -562,28 +587,39 @@ def _joint_vector(model: Model, names, table: dict, where: str, key: str, defaul
 
 
 def _pose(problem: Problem, model: Model, names, key: str, where: str,
-          act: Actuation | None = None) -> np.ndarray:  # fmt: skip
+          act: Actuation | None = None, moved=frozenset()) -> np.ndarray:  # fmt: skip
     """(d,) start or end pose of the independent joints: the TOML table, or a keyframe.
 
-    With a ``[[target]]`` the end may leave joints out: NaN marks their free end; so may a
-    passive joint (issue 24).  Every joint needs a start, passive ones included."""
+    The end may leave out a joint some ``[[target]]``'s frame moves with (``moved``,
+    :func:`_target_joints`) or a passive joint (issue 24): NaN marks their free end.  Every
+    joint needs a start, passive ones included."""
     frame = problem.start_keyframe if key == "start" else problem.end_keyframe
     if frame is not None:
         q = dict(model.keyframes)[frame]
         return np.array([q[model.joint_index(j)] for j in names], dtype=float)
     table = problem.start if key == "start" else problem.end
     passive = set(act.passive_joints) if act is not None else set()
-    if key == "end" and passive and not problem.targets:
-        missing = [n for n in names if n not in table and n not in passive]
+    if key == "end" and (passive or problem.targets):
+        missing = [n for n in names if n not in table and n not in passive | set(moved)]
+        if missing and problem.targets:
+            frames = [f"{t.key} ({'site' if t.site is not None else 'body'} "
+                      f"{t.site if t.site is not None else t.body!r})"
+                      for t in problem.targets]  # fmt: skip
+            also = f", or is passive ({sorted(passive)})" if passive else ""
+            raise ProblemError(
+                f"{where}: missing key 'end.{missing[0]}': no [[target]]'s frame moves with "
+                f"joint {missing[0]!r} (not on the chain from the world to {', '.join(frames)}),"
+                f" so nothing would decide its end; expected its end pose (a joint may be "
+                f"left out of [end] only when a target's frame moves with it{also})"
+            )
         if missing:
             raise ProblemError(
                 f"{where}: missing key 'end.{missing[0]}' (every actuated joint needs one; "
                 f"only the passive joints {sorted(passive)} may leave their end free)"
             )
-        table = dict(table) | {n: np.nan for n in passive if n not in table}
-    free = np.nan if key == "end" and problem.targets else None
+        table = dict(table) | {n: np.nan for n in names if n not in table}
     try:
-        return _joint_vector(model, names, table, where, key, free, to_si)
+        return _joint_vector(model, names, table, where, key, None, to_si)
     except ProblemError as e:
         if "missing key" not in str(e):
             raise
@@ -600,12 +636,14 @@ def _pose(problem: Problem, model: Model, names, key: str, where: str,
         raise ProblemError(f"{e}, unless a [[target]] decides the end") from None
 
 
-def _end_poses(problem: Problem, model: Model, loop, names, where: str, act=None):
+def _end_poses(problem: Problem, model: Model, loop, names, where: str, act=None,
+               moved=frozenset()):  # fmt: skip
     """(q0, qf), each (d,) in SI units, within ±MAX_POSE; for a closed chain whose
-    independent joints were chosen, a missing pose names the choice."""
+    independent joints were chosen, a missing pose names the choice.  ``moved``: the
+    joints a target's frame moves with, which ``[end]`` may leave out (:func:`_pose`)."""
     try:
         q0 = _pose(problem, model, names, "start", where, act)
-        qf = _pose(problem, model, names, "end", where, act)
+        qf = _pose(problem, model, names, "end", where, act, moved)
     except ProblemError as e:
         if loop is None or problem.independent:
             raise
@@ -634,6 +672,76 @@ def _end_poses(problem: Problem, model: Model, loop, names, where: str, act=None
                 "[terminal] penalty and no spline.fix_acceleration with free ends"
             )
     return q0, qf
+
+
+def _check_still(problem: Problem, model: Model, coupled, A, act_names, alias, where: str
+                 ) -> None:  # fmt: skip
+    """Refuse keys that name a joint [hold] (or the couplings) keep still, or an actuator
+    that drives only such joints: each would be accepted and change nothing.
+
+    ``[limits.velocity]`` (a still joint has q̇ = 0), ``[external_torques]`` (a constant
+    torque on a still joint is carried by the hold's reaction, which the cost does not
+    weigh: the reduced dynamics see Eᵀτ, and E's row of a still joint is zero), and the
+    ``[cost] weights`` / ``torque_limits`` and ``[limits.force]`` of an actuator whose moment
+    arms are all on still joints (its force in the split is zero whatever the plan).
+    """
+    if coupled is None:
+        return
+    moving = _moving(model, None, coupled)
+    still = {model.joint_names[j] for j in np.flatnonzero(~moving)}
+    if not still:
+        return
+
+    def why(joint: str) -> str:
+        if joint in problem.hold:
+            unit = "°" if model.joint_types[model.joint_index(joint)] == "hinge" else " m"
+            return f"held by [hold] at {problem.hold[joint]:g}{unit}"
+        return "kept still by [hold] through the model's couplings"
+
+    moves = [n for n in model.joint_names if n not in still]
+    for key, table in (("limits.velocity", problem.velocity_limits),
+                       ("external_torques", problem.external_torques)):  # fmt: skip
+        for name in table:
+            if name not in still:
+                continue
+            reason = ("it does not move, so a velocity limit cannot apply"
+                      if key == "limits.velocity" else
+                      "a constant torque on it is carried by the hold's reaction, which the "
+                      "cost does not weigh (J is the same with it or without)")  # fmt: skip
+            raise ProblemError(
+                f"{where}: key '{key}.{name}': joint {name!r} is {why(name)}: {reason}; "
+                f"expected a joint that moves, one of {moves}"
+            )
+    A = np.asarray(A, dtype=float).reshape(len(act_names), model.n)
+    idle = {}  # actuator index -> the still joints it drives, for those driving no other
+    for k in range(len(act_names)):
+        cols = np.flatnonzero(A[k])
+        if cols.size and not moving[cols].any():
+            idle[k] = [model.joint_names[j] for j in cols]
+    live = [n for k, n in enumerate(act_names) if k not in idle]
+    for key, table in (("cost.weights", problem.weights),
+                       ("cost.torque_limits", problem.torque_limits),
+                       ("limits.force", problem.force_limits)):  # fmt: skip
+        for name in table:
+            k = (list(act_names).index(name) if name in act_names
+                 else alias.get(name, -1))  # fmt: skip
+            what = "a weight" if key == "cost.weights" else "a force limit"
+            if k < 0 and not model.actuators and name in still:  # driven directly: not in u
+                raise ProblemError(
+                    f"{where}: key '{key}.{name}': joint {name!r} is {why(name)}, so the plan "
+                    f"drives no force there (the hold carries its torque) and {what} cannot "
+                    f"apply; expected a joint that moves, one of {live}"
+                )
+            if k not in idle:
+                continue
+            joints = idle[k]
+            drives = f"joint {joints[0]!r}" if len(joints) == 1 else f"joints {joints}"
+            raise ProblemError(
+                f"{where}: key '{key}.{name}': actuator {act_names[k]!r} drives only {drives}, "
+                f"{why(joints[0])}, so its force is 0 in every plan (the hold carries the "
+                f"joint's torque) and {what} cannot apply; expected an actuator that moves a "
+                f"joint, one of {live}"
+            )
 
 
 def _actuator_vector(names, alias, table: dict, where: str, key: str, default) -> np.ndarray:
@@ -1058,7 +1166,8 @@ def _objective(problem: Problem, stage, spline, quad, poses, cost, bounds, x0, n
 
 
 def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuation, spline,
-                 where: str, act: Actuation | None = None):  # fmt: skip
+                 where: str, act: Actuation | None = None,
+                 notes: dict[str, list[str]] | None = None):  # fmt: skip
     """The hard constraints (a ConstraintSpec), or None when there are none.
 
     Rows at the cost's nodes (:mod:`lienewton.dynamics.limits`): the MJCF's ctrl and force
@@ -1067,6 +1176,10 @@ def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuat
     ``[limits.velocity]``; the passive rows of an under-actuated tree at their own
     collocation points (:func:`_passive_rows`); and the targets (:func:`_targets`).  Every
     inequality is tightened by ``[limits] margin``.
+
+    ``notes`` ({"notes": [...], "infeasible_notes": [...]}, :class:`BuiltProblem`) gets a
+    line for the model's limits that ``joints = "soft"`` leaves out (:func:`_soft_notes`)
+    and one for hard limits on a redundant split (:func:`_split_note`).
     """
     from lienewton.dynamics import limits
     from lienewton.dynamics.constraints import ConstraintSpec
@@ -1075,12 +1188,17 @@ def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuat
     names, alias = actuation
     layout = stage_outputs(stage).layout
     margin = problem.limits_margin
+    notes = {"notes": [], "infeasible_notes": []} if notes is None else notes
     rows = []
     if problem.limits_actuators == "hard" and model.actuators:
         rows.append(limits.actuator_rows(model, layout, names, margin, where))
     if problem.force_limits:
         rows.append(limits.user_force_rows(model, layout, names, alias, A,
                                            problem.force_limits, margin, where))  # fmt: skip
+    split = _split_note(model, loop, coupled, A, names, rows)
+    if split is not None:
+        notes["infeasible_notes"].append(split)
+    notes["notes"].extend(_soft_notes(problem, model, loop, coupled))
     if problem.limits_joints == "hard":
         rows.append(limits.joint_range_rows(model, layout,
                                             _dependent_ranges(problem, model, loop, coupled,
@@ -1100,6 +1218,107 @@ def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuat
     targets = _targets(problem, model, spline, where)
     spec = ConstraintSpec(tuple(rows), targets)
     return None if spec.empty else spec
+
+
+# |projection| of a row's force coefficients onto the split's freedom, relative to the
+# row's, above which the row depends on the split (M's entries are O(1) gears)
+SPLIT_TOL = 1e-9
+
+
+def _split_note(model: Model, loop, coupled, A, names, rows) -> str | None:
+    """The line :attr:`BuiltProblem.infeasible_notes` gets when hard limits act on the
+    forces of redundant actuators, or None.
+
+    With more actuators than the motions they reach, the forces u are the fixed weighted
+    minimum-norm split of the joint torques (:mod:`lienewton.dynamics.coupled`, eqs. 64–73;
+    the cost's weights Ŵ), not a split the solver chooses: a row c·u on them depends on the
+    split when c has a part in null(Mᵀ), M = A E (na, d) the moment arms on the independent
+    joints (forces that deliver no torque).  A limit on the joint torque (Aᵀu)_j does not.
+    A closed chain's split is the loop's (G_aᵀ u = Gᵀ τ_r, state-dependent): every actuator
+    row counts when the actuators outnumber the DOF.
+
+    Args:
+        A: (na, n) moment matrix of the forces u.
+        names: (na,) their names.
+        rows: the actuator NodeRows (ctrl, force and [limits.force] rows).
+    """
+    na = len(names)
+    C = [r.K[i, :na] for r in rows for i in range(r.K.shape[0]) if np.any(r.K[i, :na])]
+    if not na or not C:
+        return None
+    def tail(limited: list[str]) -> str:
+        return ("another split of the same torques might meet them, so infeasible here does "
+                "not mean no plan exists; [cost] weights choose the split (a larger weight on "
+                f"{limited[0]!r} moves force off it onto the others)")
+
+    if loop is not None:
+        if na <= loop.dof:
+            return None
+        limited = sorted({names[k] for c in C for k in np.flatnonzero(c)})
+        return (f"the hard limits on {limited} act on the weighted minimum-norm split of the "
+                f"closed chain's joint torques among its {na} actuators {list(names)} for "
+                f"{loop.dof} degrees of freedom (the paper's split, fixed by [cost] weights, "
+                f"not one the solver chooses): {tail(limited)}")  # fmt: skip
+    if coupled is None:  # a plain tree driven joint by joint: u = τ, no split
+        return None
+    M = np.asarray(A, dtype=float).reshape(na, model.n) @ np.asarray(coupled.E, dtype=float)
+    scale = max(1.0, float(np.abs(M).max(initial=0.0)))
+    live = np.flatnonzero(np.abs(M).max(axis=1, initial=0.0) > ACTUATION_TOL * scale)
+    if live.size < 2:
+        return None
+    U, sv, _ = np.linalg.svd(M[live], full_matrices=True)
+    r = int(np.sum(sv > ACTUATION_TOL * scale))
+    N = U[:, r:]  # (live, live − r): force combinations that deliver no torque
+    if not N.shape[1]:
+        return None
+    limited, traded = set(), set()
+    for c in C:
+        cl = c[live]
+        free = N @ (N.T @ cl)
+        if np.linalg.norm(free) <= SPLIT_TOL * max(np.linalg.norm(cl), 1e-300):
+            continue  # a torque limit: the same for every split
+        limited |= {int(live[i]) for i in np.flatnonzero(cl)}
+        traded |= {int(live[i]) for i in np.flatnonzero(np.abs(free) > SPLIT_TOL)}
+    if not limited:
+        return None
+    group = sorted(limited | traded)
+    joints = [model.joint_names[int(coupled.independent[j])]
+              for j in np.flatnonzero(np.any(M[group] != 0, axis=0))]  # fmt: skip
+    which = f"joint {joints[0]!r}" if len(joints) == 1 else f"joints {joints}"
+    lim = [names[k] for k in sorted(limited)]
+    return (f"the hard limits on {lim} act on the weighted minimum-norm split of the torque "
+            f"of {which} among its redundant actuators {[names[k] for k in group]} (the "
+            f"paper's split, fixed by [cost] weights, not one the solver chooses): "
+            f"{tail(lim)}")  # fmt: skip
+
+
+def _soft_notes(problem: Problem, model: Model, loop, coupled) -> list[str]:
+    """Lines for the model's joint limits that ``[limits] joints = "soft"`` leaves out
+    (models/README.md, ``limits.joints``): a URDF's velocity limits (there is no velocity
+    penalty) and the MJCF ranges of a coupled tree's moving followers (no range penalty on
+    a tree), each not replaced by ``[limits.velocity]`` or ``[bounds]``."""
+    if problem.limits_joints != "soft":
+        return []
+    out = []
+    moving = _moving(model, loop, coupled)
+    vel = [j for j in np.flatnonzero(np.isfinite(model.velocity_limit))
+           if moving[j] and model.joint_names[j] not in problem.velocity_limits]
+    if vel:
+        listed = ", ".join(f"{model.joint_names[j]!r} ±{model.velocity_limit[j]:.6g} "
+                           f"{'rad/s' if model.joint_types[j] == 'hinge' else 'm/s'}"
+                           for j in vel)  # fmt: skip
+        out.append(f'[limits] joints = "soft" leaves out the model\'s velocity limits of '
+                   f"{listed} (there is no velocity penalty; \"hard\" makes them rows, "
+                   "[limits.velocity] sets one)")  # fmt: skip
+    if loop is None and coupled is not None:
+        follow = [model.joint_names[j] for j in coupled.dependent
+                  if moving[j] and model.limited[j]
+                  and model.joint_names[j] not in problem.bounds]  # fmt: skip
+        if follow:
+            out.append(f'[limits] joints = "soft" leaves out the MJCF ranges of the coupled '
+                       f"joints {follow} (a tree has no range penalty; \"hard\" makes them "
+                       "rows)")  # fmt: skip
+    return out
 
 
 PASSIVE_NODES = "passive joints"  # the name of the collocation points' node set
@@ -1221,6 +1440,93 @@ def _velocity_limits(problem: Problem, model: Model, loop, coupled, where: str):
     return {j: v for j, v in out.items() if moving[j]}
 
 
+def _target_frames(problem: Problem, model: Model, where: str):
+    """[(spec, kind, name, frame)] of the ``[[target]]`` tables: kind "site" or "body",
+    frame the model's :class:`~lienewton.models.model.Site` or ``Body``; an unknown name is
+    refused, listing the frames a target can take."""
+    out = []
+    for spec in problem.targets:
+        kind = "site" if spec.site is not None else "body"
+        name = spec.site if spec.site is not None else spec.body
+        frames = model.sites if kind == "site" else model.bodies
+        if name not in [f.name for f in frames]:
+            # the frames a target can take: named, and moved by a joint (_target_joints)
+            named = [f.name for f in frames if f.name and f.frame >= 0]
+            if named:
+                raise ProblemError(f"{where}: key '{spec.key}.{kind}': no {kind} {name!r} in "
+                                   f"{problem.mjcf}; expected one of the "
+                                   f"{'sites' if kind == 'site' else 'bodies'} a joint "
+                                   f"moves, {named}")  # fmt: skip
+            # no site to offer (a problem's model has a moving body): offer the bodies
+            bodies = [b.name for b in model.bodies if b.name and b.frame >= 0]
+            raise ProblemError(
+                f"{where}: key '{spec.key}.site': no site {name!r}: {problem.mjcf} has no "
+                f"named site that a joint moves; expected 'body' instead, naming one of its "
+                f"moving bodies {bodies} (or a <site> added to the model)"
+            )
+        frame = (model.sites[model.site_index(name)] if kind == "site"
+                 else model.bodies[model.body_index(name)])  # fmt: skip
+        out.append((spec, kind, name, frame))
+    return out
+
+
+def _chain(model: Model, frame: int) -> list[int]:
+    """The joint frames from joint frame ``frame`` to the world (its kinematic chain, the
+    joints its pose depends on); empty for the world (-1)."""
+    out = []
+    while frame >= 0:
+        out.append(frame)
+        frame = int(model.parent[frame])
+    return out
+
+
+def _target_joints(problem: Problem, model: Model, loop, coupled, names, where: str
+                   ) -> frozenset[str]:  # fmt: skip
+    """The independent joints (of ``names``) that some ``[[target]]``'s frame moves with:
+    those ``[end]`` may leave out (a free end the target decides).
+
+    A frame moves with the joints of its chain from the world; with couplings, with the
+    independent joints they map onto those (a nonzero column of E on the chain); in a
+    closed chain a dependent joint on the chain moves with every independent joint (the
+    loop closure; free ends are refused there anyway, :func:`_end_poses`).
+
+    Raises:
+        ProblemError: a target on a frame no joint moves (the world body, a body welded to
+            it, or one whose joints [hold] or the couplings keep still), naming the target,
+            the frame and why.
+    """
+    out: set[str] = set()
+    for spec, kind, name, frame in _target_frames(problem, model, where):
+        chain = _chain(model, int(frame.frame))
+        if loop is not None:
+            dependent = set(int(j) for j in loop.dependent)
+            moved = (set(names) if dependent & set(chain)
+                     else {model.joint_names[j] for j in chain})  # fmt: skip
+        elif coupled is not None:
+            cols = np.flatnonzero(np.any(np.asarray(coupled.E)[chain] != 0, axis=0))
+            moved = {names[k] for k in cols}
+        else:
+            moved = {model.joint_names[j] for j in chain}
+        if not moved:
+            key = f"{where}: key '{spec.key}.{kind}': {kind} {name!r}"
+            if not chain:
+                raise ProblemError(
+                    f"{key} is fixed to the world (the world body, or welded to it: no joint "
+                    "between them), so no plan moves it; expected a site or body that a joint "
+                    "moves"
+                )
+            joints = [model.joint_names[j] for j in reversed(chain)]
+            held = [j for j in joints if j in problem.hold]
+            why = ("[hold] and the model's couplings keep" if len(held) < len(joints)
+                   else "[hold] keeps")  # fmt: skip
+            raise ProblemError(
+                f"{key} moves only with the joints {joints}, which {why} still, so no "
+                "plan moves it; expected a site or body that a moving joint carries"
+            )
+        out |= moved
+    return frozenset(out)
+
+
 def _targets(problem: Problem, model: Model, spline, where: str):
     """The ``[[target]]`` tables as :class:`~lienewton.dynamics.targets.Target` s, each
     refused if its position is beyond its chain's reach
@@ -1229,17 +1535,7 @@ def _targets(problem: Problem, model: Model, spline, where: str):
     from lienewton.dynamics.targets import Target, check_reach
 
     out = []
-    for spec in problem.targets:
-        kind = "site" if spec.site is not None else "body"
-        name = spec.site if spec.site is not None else spec.body
-        names = [f.name for f in (model.sites if kind == "site" else model.bodies)]
-        if name not in names:
-            raise ProblemError(
-                f"{where}: key '{spec.key}.{kind}': no {kind} {name!r} in {problem.mjcf}; "
-                f"expected one of {[n for n in names if n]}"
-            )
-        frame = (model.sites[model.site_index(name)] if kind == "site"
-                 else model.bodies[model.body_index(name)])  # fmt: skip
+    for spec, kind, name, frame in _target_frames(problem, model, where):
         time = spline.t_f if spec.time is None else float(spec.time)
         if not 0 <= time <= spline.t_f:
             raise ProblemError(

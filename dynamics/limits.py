@@ -26,6 +26,12 @@ plan resting on it depends on the clamp, which the replay's clamping check repor
 joint's (or tendon's) ``actuatorfrcrange`` is folded into its single actuator's forcerange
 by the loader.  A gain of 0 (force independent of the control) is refused.
 
+On redundant actuators (more than the motions they reach) u_k is the fixed weighted
+minimum-norm split of the joint torques (``[cost] weights``), not a split the solver
+chooses, so these rows bound that split: a problem can end ``infeasible`` although another
+split would meet them.  ``build`` records this (``dynamics/build.py``, ``_split_note``) as
+a note that ``solve`` prints after an infeasible end.
+
 Limits the problem adds (always hard): ``[limits.force]`` bounds an actuator's force u_k
 (named by actuator, or by the joint a single actuator drives, as ``[cost]`` tables do) or,
 for any other joint, the torque the actuators apply there, (Aᵀu)_j; ``[limits.velocity]``

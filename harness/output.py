@@ -38,7 +38,7 @@ SOLVE_KEYS = frozenset({
     "best_cost", "time_to_best_s", "evaluations", "active_bounds", "constraint_violation",
     "outer_iterations", "multiplier_norm", "worst_constraint", "settings", "joint_names",
     "units", "passive_joints", "t_f", "degree", "knots", "control_points", "fixed", "weights",
-    "quadrature", "starts", "refinement", "stationarity",
+    "quadrature", "starts", "refinement", "stationarity", "notes",
 })  # fmt: skip
 
 _UNITS = {"hinge": "rad", "slide": "m"}

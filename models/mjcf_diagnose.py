@@ -167,10 +167,17 @@ def findings(m: mujoco.MjModel, ignore: frozenset[str]) -> list[Finding]:
         add("<flex>", "flexible bodies are not supported", "remove the flex")
     if m.nplugin:
         add("<plugin>", "engine plugins are not supported", "remove the plugin")
-    if m.opt.density != 0 or m.opt.viscosity != 0:
+    fluid = {"density": float(m.opt.density), "viscosity": float(m.opt.viscosity)}
+    for attr, value in fluid.items():
+        if not np.isfinite(value):  # MuJoCo compiles "nan" and "inf" as given
+            what = "not a number (NaN)" if np.isnan(value) else "infinite"
+            add("<option>", f"{attr}={value:g} is {what}, and fluid forces are not supported",
+                f'set {attr}="0"')  # fmt: skip
+    if all(np.isfinite(v) for v in fluid.values()) and any(v != 0 for v in fluid.values()):
+        given = ", ".join(f"{k}={v:g}" for k, v in fluid.items() if v != 0)
         add(
             "<option>",
-            "fluid forces (density or viscosity > 0) are not supported",
+            f"fluid forces ({given}) are not supported",
             'set density="0" viscosity="0"',
         )
     if m.nu and int(m.opt.disableflags) & int(DSBL.mjDSBL_ACTUATION):

@@ -554,7 +554,7 @@ def _mjcf_path(o: _Origin, mjcf: Any) -> Path:
     if not path_like or not isinstance(os.fspath(mjcf), str) or not os.fspath(mjcf):
         expected = ("a file path, 'package:DIST/PATH', a mujoco.MjSpec or a mujoco.MjModel"
                     if o.python else "a file path")  # fmt: skip
-        raise check.error(o.where, key, repr(mjcf), expected)
+        raise check.error(o.where, key, check.shown(mjcf), expected)
     mjcf = os.fspath(mjcf)
     mpath = Path(mjcf)
     if mjcf.startswith(PACKAGE_PREFIX):
@@ -630,7 +630,7 @@ def _limits(o: _Origin, lim: Any) -> dict[str, Any]:
     for key in ("actuators", "joints"):
         v = lim.get(key, "hard")
         if v not in LIMIT_MODES:
-            raise check.error(where, f"limits.{key}", repr(v), f"one of {list(LIMIT_MODES)}")
+            raise check.error(where, f"limits.{key}", check.shown(v), f"one of {list(LIMIT_MODES)}")
         modes[key] = v
     margin = lim.get("margin", 0.0)
     check.number(where, "limits.margin", margin)
@@ -695,7 +695,7 @@ def _targets(o: _Origin, raw: Any, t_f: float) -> tuple[TargetSpec, ...]:
             )
         name = t[frames[0]]
         if not isinstance(name, str) or not name:
-            raise check.error(where, f"{key}.{frames[0]}", repr(name), "a site or body name")
+            raise check.error(where, f"{key}.{frames[0]}", check.shown(name), "a site or body name")
         if "position" not in t and "orientation" not in t:
             raise ProblemError(
                 f"{where}: key '{key}': no 'position' or 'orientation'; expected one or both"
@@ -769,11 +769,11 @@ def _create(o: _Origin, *, model, start, end, t_f, control_points, spans, degree
     if len(set(independent)) != len(independent):
         raise ProblemError(f"{where}: key 'independent': joint names repeat: {list(independent)}")
     if keyframe is not None and not isinstance(keyframe, str):
-        raise check.error(where, "keyframe", repr(keyframe), "a keyframe name")
+        raise check.error(where, "keyframe", check.shown(keyframe), "a keyframe name")
     fix_acc = check.boolean(where, k("spline.fix_acceleration"), fix_acceleration)
     name = default_name if name is None else name
     if not isinstance(name, str):
-        raise check.error(where, "name", repr(name), "a string")
+        raise check.error(where, "name", check.shown(name), "a string")
     ignore = check.strings(where, "ignore", [] if ignore is None else ignore,
                            'a list of names such as ["frictionloss"]')  # fmt: skip
     poses = {}

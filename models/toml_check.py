@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
@@ -30,8 +31,36 @@ def error(where: str, key: str, got: str, expected: str) -> ProblemError:
 
 
 def described(v: Any) -> str:
-    """``repr(v)`` with its type, e.g. ``1.0 (float)``."""
+    """``repr(v)`` with its type, e.g. ``1.0 (float)``; an integer beyond floating point's
+    range by its digits (:func:`shown`)."""
+    if huge(v):
+        return shown(v)
     return f"{v!r} ({type(v).__name__})"
+
+
+def huge(v: Any) -> bool:
+    """``v`` is an ``int`` beyond floating point's range (TOML integers are unbounded:
+    ``float(v)`` and ``math.isfinite(v)`` raise OverflowError past ±1.8e308)."""
+    return isinstance(v, int) and not isinstance(v, bool) and abs(v) > sys.float_info.max
+
+
+def _digits(v: int) -> int:
+    """The decimal digits of |v|, without ``str(v)`` (which Python refuses past 4300
+    digits, and a hex TOML integer can have more)."""
+    v = abs(v)
+    k = int(v.bit_length() * math.log10(2))  # digits − 1 or digits
+    return k + 1 if v >= 10**k else k
+
+
+def shown(v: Any) -> str:
+    """How a message shows a value: its ``repr``, or "a 401-digit integer ..." for an
+    integer beyond floating point's range, inside lists too (its digits would fill the
+    line; past 4300 of them ``repr`` raises ValueError)."""
+    if huge(v):
+        return f"a {_digits(v)}-digit integer (beyond floating point's ±{sys.float_info.max:.3g})"
+    if isinstance(v, list) and any(huge(x) or isinstance(x, list) for x in v):
+        return "[" + ", ".join(shown(x) for x in v) + "]"
+    return repr(v)
 
 
 def read_toml(path: str | os.PathLike, kind: str) -> dict[str, Any]:
@@ -41,6 +70,14 @@ def read_toml(path: str | os.PathLike, kind: str) -> dict[str, Any]:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ProblemError(f"{path}: not valid TOML: {e}") from None
+    except ValueError as e:  # int(): a decimal integer of more digits than Python reads
+        if "integer string conversion" not in str(e):
+            raise
+        raise ProblemError(
+            f"{path}: an integer of more than {sys.get_int_max_str_digits()} digits, more "
+            "than Python reads; expected a finite number (floating point reaches "
+            f"±{sys.float_info.max:.3g})"
+        ) from None
     except RecursionError:  # tomllib recurses per array or inline-table level (~500 deep)
         raise ProblemError(f"{path}: TOML nested too deeply (arrays or inline tables inside "
                            f"each other, past the parser's recursion limit); expected a {kind} "
@@ -77,8 +114,10 @@ def table(where: str, key: str, v: Any) -> dict:
 
 def number(where: str, key: str, v: Any, *, positive=False, integer=False, finite=True):
     """``v`` is a number (not a bool): finite unless ``finite=False``, > 0 if ``positive``,
-    an ``int`` if ``integer``.  Returns ``v`` unchanged."""
-    ok = isinstance(v, int | float) and not isinstance(v, bool)
+    an ``int`` if ``integer``; never an integer beyond floating point's range (every
+    reader converts to float, or compares with floats, further on).  Returns ``v``
+    unchanged."""
+    ok = isinstance(v, int | float) and not isinstance(v, bool) and not huge(v)
     if ok and integer:
         ok = isinstance(v, int)
     if ok and finite and not math.isfinite(v):
@@ -88,21 +127,21 @@ def number(where: str, key: str, v: Any, *, positive=False, integer=False, finit
     if not ok:
         what = "a positive " if positive else "a finite "
         what += "integer" if integer else "number"
-        raise error(where, key, repr(v), what)
+        raise error(where, key, shown(v), what)
     return v
 
 
 def boolean(where: str, key: str, v: Any) -> bool:
     """``v`` is ``true`` or ``false``."""
     if not isinstance(v, bool):
-        raise error(where, key, repr(v), "true/false")
+        raise error(where, key, shown(v), "true/false")
     return v
 
 
 def strings(where: str, key: str, v: Any, expected: str) -> tuple[str, ...]:
     """``v`` is a (possibly empty) list of strings; ``expected`` words the message."""
     if not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
-        raise error(where, key, repr(v), expected)
+        raise error(where, key, shown(v), expected)
     return tuple(v)
 
 
@@ -114,14 +153,14 @@ def number_table(where: str, key: str, v: Any, *, pair=False, vector=False) -> d
         k = f"{key}.{name}"
         if pair:
             if not (isinstance(val, list) and len(val) == 2):
-                raise error(where, k, repr(val), "[lower, upper]")
+                raise error(where, k, shown(val), "[lower, upper]")
             lo, hi = (number(where, k, x, finite=False) for x in val)
             if math.isnan(lo) or math.isnan(hi) or not lo < hi:
                 raise error(where, k, repr(val), "lower < upper")
             out[name] = (float(lo), float(hi))
         elif vector:
             if not isinstance(val, list) or not val:
-                raise error(where, k, repr(val), "a list of numbers")
+                raise error(where, k, shown(val), "a list of numbers")
             out[name] = [float(number(where, k, x)) for x in val]
         else:
             out[name] = float(number(where, k, val))
@@ -144,13 +183,14 @@ def limit_table(where: str, key: str, v: Any) -> dict[str, tuple[float, float]]:
 def numbers(where: str, key: str, v: Any, count: int) -> tuple[float, ...]:
     """``v`` is a list of ``count`` finite numbers (a position, a quaternion), as floats."""
     if not (isinstance(v, list) and len(v) == count):
-        raise error(where, key, repr(v), f"a list of {count} numbers")
+        raise error(where, key, shown(v), f"a list of {count} numbers")
     return tuple(float(number(where, f"{key}[{i}]", x)) for i, x in enumerate(v))
 
 
 def positive(where: str, key: str, v: Any, *, zero: bool = False) -> float:
     """``v`` is a finite number > 0 (>= 0 with ``zero``), returned as float."""
-    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    ok = (isinstance(v, int | float) and not isinstance(v, bool) and not huge(v)
+          and math.isfinite(v))  # fmt: skip
     if not ok or not (v >= 0 if zero else v > 0):
         what = "a finite number >= 0" if zero else "a finite number > 0"
         raise error(where, key, described(v), what)
@@ -158,8 +198,9 @@ def positive(where: str, key: str, v: Any, *, zero: bool = False) -> float:
 
 
 def integer(where: str, key: str, v: Any, minimum: int) -> int:
-    """``v`` is an ``int`` (not a bool) >= ``minimum``."""
-    if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
+    """``v`` is an ``int`` (not a bool) >= ``minimum``, within floating point's range (a
+    count or seed past 1.8e308 is a typo, and its digits would fill the message)."""
+    if not isinstance(v, int) or isinstance(v, bool) or v < minimum or huge(v):
         raise error(where, key, described(v), f"an integer >= {minimum}")
     return v
 

@@ -4,8 +4,8 @@
   rotation vector of R*ᵀ ``site_xmat`` (scipy's log) at the target time, on Hypothesis trees
   with random sites, plain and coupled; their derivatives (with the free-end parameters)
   against central differences.
-* A joint that ``[end]`` leaves out ends at rest with p_{m−1} = p_m, and ∇J and ∇²J stay
-  exact and banded with the tied parameter.
+* A joint that ``[end]`` leaves out (one the target's site moves with) ends at rest with
+  p_{m−1} = p_m, and ∇J and ∇²J stay exact and banded with the tied parameter.
 * An unreachable target is refused (farther than the chain's length; fixed by the start or
   the end pose) naming it, or the solve ends ``infeasible`` (a planar arm asked to leave
   its plane), never ``converged``.
@@ -65,9 +65,15 @@ def _site_problem(tmp_path, spec, seed, actuated, free):
     elif rng.uniform() < 0.3:
         del target["position"]
     built = random_problem(tmp_path, xml, rng, hinge, extra={"target": [target]})
-    if free:
+    # the joints the site moves with, from MuJoCo's tree: those [end] may leave out
+    b, chain = int(m.site_bodyid[s]), set()
+    while b > 0:
+        chain |= {names[j] for j in range(m.njnt) if int(m.jnt_bodyid[j]) == b}
+        b = int(m.body_parentid[b])
+    on = sorted(k for k in built.problem.end if k in chain)
+    if free and on:
         p = built.problem
-        left = sorted(p.end)[: max(1, len(p.end) // 2)]
+        left = on[: max(1, len(on) // 2)]
         built = build(p.replace(end={k: v for k, v in p.end.items() if k not in left}))
     return built, rng, target
 

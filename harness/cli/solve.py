@@ -234,6 +234,9 @@ def _solve(args: argparse.Namespace) -> int:
         if refined is not None:  # schema stays lienewton.solve/2: one added key
             record["refinement"] = refined.to_json()
         record["stationarity"] = measured.to_json()
+        notes = built.notes_after(result)
+        if notes:  # schema stays lienewton.solve/2: one added key, as "refinement"
+            record["notes"] = list(notes)
         if options:
             record["settings"]["options"] = options
         print(output.dumps(record))
@@ -257,6 +260,8 @@ def _solve(args: argparse.Namespace) -> int:
     print_soft_ranges(built, result.x, out)
     for line in range_lines(built, result.x):
         print(line, file=out)
+    for line in built.notes_after(result):  # what the problem left out, or why infeasible
+        print(f"note: {line}", file=out)
     if built.model.actuators:
         for line in built.model.ignored:
             print(f"ignored: {line}", file=out)

@@ -353,6 +353,8 @@ def check_record(path: str | Path, data: dict[str, Any]) -> Record:
         if not isinstance(block, dict):
             raise _error(path, "refinement", block, "an object (solve --refine's)")
         refinement = _outcome(path, "refinement.", block, REFINE_STATUSES)
+    if "notes" in data:  # solve's note: lines (BuiltProblem.notes_after), text only
+        _strings(path, "notes", data["notes"], None)
     problem = _get(path, data, "problem")
     if not isinstance(problem, str):
         raise _error(path, "problem", problem, "the problem's name")
