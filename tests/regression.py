@@ -118,6 +118,33 @@ FOURBAR = Pin((1.3041428, 3), "the page's fourbar.xml and fourbar.toml, minimize
 # (at relative 1e-6, solve's default for any file but the paper's problems)
 ARX5 = Pin((14, "61.22235583"), "lienewton solve models/robots/arx5.toml", BOTH)
 
+# --- validation: the drifting arms (tests/test_tracking.py) ---------------------------------
+
+# The open-loop replay's drift (rad, at 2 ms) of Newton's plan (tol 1e-6 relative) for the arms
+# whose optimum is unstable, with a longer t_f so that the motion has time to diverge; the
+# windowed replay decides their verdict.  The divergence amplifies the plan's last bits: on
+# one AMD EPYC, its default Haswell kernel and SkylakeX and Sandybridge (OPENBLAS_CORETYPE)
+# differ by up to 1.9e-5 relative (panda_urdf), so the test compares at 1e-3 (it was 5 %
+# against 2-3 figures).  docs/validation.md quotes them rounded (1.1, 7.42 rad).
+DRIFT = ("V.validate(build(load_problem('models/robots/NAME.toml').replace(t_f=T_F)), x) of "
+         "Newton's x (tol 1e-6, relative): .replay.error")  # fmt: skip
+DRIFTING = {  # name: (t_f, drift), measured on Haswell; SkylakeX and Sandybridge as given
+    "arx5": Pin((3.0, 1.0971454205879563), DRIFT,
+                "Haswell; SkylakeX 1.0971450063, Sandybridge 1.0971458543"),
+    "panda_urdf": Pin((4.0, 3.954940709809481), DRIFT,
+                      "Haswell; SkylakeX 3.9548727371, Sandybridge 3.9548948894"),
+    "ur5_urdf": Pin((4.0, 7.4152067882406625), DRIFT,
+                    "Haswell; SkylakeX 7.4152074850, Sandybridge 7.4152092821"),
+}
+# robosuite 1.5.2's own arms (tests/test_tracking.py's motions of them): the same drift,
+# kernels differing by up to 5.6e-7 relative
+DRIFTING_ROBOSUITE = {
+    "iiwa": Pin(4.568631127957848, DRIFT.replace("models/robots/NAME.toml", "rs_iiwa.toml"),
+                "Haswell; SkylakeX 4.5686295685, Sandybridge 4.5686278478"),
+    "ur5e": Pin(4.652916721152154, DRIFT.replace("models/robots/NAME.toml", "rs_ur5e.toml"),
+                "Haswell; SkylakeX 4.6529172994, Sandybridge 4.6529146788"),
+}
+
 # --- the extended Rosenbrock function, N = 10, from the standard start -----------------------
 
 # method: (nit, nfev, ngev, nhev), each an upper bound (tests/test_solvers.py, which gives

@@ -9,6 +9,7 @@ import os
 
 import numpy as np
 import pytest
+from ci_require import require
 from hypothesis import HealthCheck, given, settings
 
 from lienewton import models
@@ -19,7 +20,7 @@ from lienewton.harness.cli.app import main
 from lienewton.models.problem import load_problem
 from randmodels import model_and_states
 
-ca = pytest.importorskip("casadi")
+ca = require("casadi", "casadi")
 
 
 def _sx_inverse_dynamics(model):
@@ -99,7 +100,16 @@ def test_peer_refuses_what_it_does_not_transcribe():
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_bench_quick_writes_a_checked_report(tmp_path, capsys):
+def test_bench_quick_writes_a_checked_report(tmp_path, capsys, monkeypatch):
+    import dataclasses
+
+    from lienewton.harness.bench import sections as benches
+
+    # `bench --quick` caps each finite-difference run at QUICK's 10 s (the CLI takes no
+    # budget): the test gives them 1e6 s, so that convergence or the iteration cap ends them
+    # (the two-link's converge in 0.1–3.9 s) and which rows say "converged" or "dense not
+    # timed" never depends on the machine's load
+    monkeypatch.setattr(benches, "QUICK", dataclasses.replace(benches.QUICK, fd_budget=1e6))
     out = tmp_path / "bench"
     assert main(["bench", "--quick", "--out", str(out)]) == 0
     rows = list(csv.DictReader((out / "bench.csv").open()))
@@ -322,7 +332,9 @@ def test_one_newton_iteration_per_side_needs_no_budget():
 
     from lienewton.harness.bench import sections as bench
 
-    s = dataclasses.replace(bench.QUICK, fd_cases=(), cpr_control_points=(64,))
+    # fd_budget 1e6 s (QUICK's is 10): whether the dense Hessian is timed (2n gradient calls
+    # within the budget) and how the solves end never depend on the machine's load
+    s = dataclasses.replace(bench.QUICK, fd_cases=(), cpr_control_points=(64,), fd_budget=1e6)
     b = bench.Bench(progress=lambda m: None)
     bench.bench_finite_differences(b, s)
     by = {(r.method, r.quantity): r for r in b.rows}

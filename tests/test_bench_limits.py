@@ -21,6 +21,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+from ci_require import require
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -54,10 +55,8 @@ def test_panda7_is_a_plain_tree_with_the_urdfs_velocity_limits(tmp_path):
     from lienewton.dynamics.build import build
     from lienewton.models.problem import load_problem
 
-    try:
-        toml = limits_rows.panda7_toml(tmp_path)
-    except FileNotFoundError as e:  # the pip package example-robot-data (the test extra)
-        pytest.skip(str(e))
+    require("example-robot-data")  # the test extra: CI fails without it
+    toml = limits_rows.panda7_toml(tmp_path)
     built = build(load_problem(toml))
     assert type(built.objective.stage).__name__ == "TreeTorques"
     cons = built.objective.constraints
@@ -87,15 +86,27 @@ def test_the_ladders_knot_insertion_keeps_the_guess():
         limits_rows._inserted(obj9, obj9.x0, 20, peer_cases.LADDER_NODES)
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(1800)
-def test_the_section_quick_rows():
-    pytest.importorskip("casadi")
-    from lienewton.harness.bench.rows import QUICK, Bench, Row
+PEER_PYTHON = os.environ.get("LIENEWTON_PEER_PYTHON")
+
+
+@pytest.fixture(scope="module")
+def quick_section():
+    """The section's rows at the quick settings, run once for the module's two tests:
+    (bench, {(case, method, quantity): row})."""
+    require("casadi", "casadi")
+    from lienewton.harness.bench.rows import QUICK, Bench
 
     bench = Bench(progress=lambda m: None)
     limits_rows.bench_limits(bench, QUICK)
-    by = {(r.case, r.method, r.quantity): r for r in bench.rows}
+    return bench, {(r.case, r.method, r.quantity): r for r in bench.rows}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_the_section_quick_rows(quick_section):
+    from lienewton.harness.bench.rows import Row
+
+    bench, by = quick_section
     pair = "ours newton / casadi ipopt sx"
     same = by[("two_link", pair, "same_cost")]
     assert same.met and same.ratio <= 1e-8 and "same active rows: yes" in same.note
@@ -117,9 +128,20 @@ def test_the_section_quick_rows():
             assert 0 < r.seconds < math.inf
         if r.target:
             assert r.met in (True, False)
-    if not os.environ.get("LIENEWTON_PEER_PYTHON"):
+    if not PEER_PYTHON:  # the crocoddyl rows say so: test_the_section_peer_rows is skipped
         assert by[("two_link", limits_rows.BOX_FDDP, "solve")].status == "not installed"
-        return
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+@pytest.mark.skipif(not PEER_PYTHON, reason="LIENEWTON_PEER_PYTHON is not set: Crocoddyl "
+                    "runs in a peer Python of its own (docs/benchmarks.md), not in the test "
+                    "extra, so CI has none")  # fmt: skip
+def test_the_section_peer_rows(quick_section):
+    """With a peer Python: Crocoddyl's rollout of our plan matches MuJoCo's, its cost of our
+    plan is ours, and its answer at the chosen rung is within 1e-4 of J*."""
+    _, by = quick_section
+    star = by[("two_link", "continuous optimum", "estimate")].cost
     assert by[("two_link", "crocoddyl", "dynamics_check")].met
     ours = by[("two_link", "ours newton", "solve at equal accuracy")]
     assert abs(ours.cost - star) <= 1e-4 * abs(star)

@@ -378,7 +378,9 @@ def parse_table(out: str) -> list[list[str]]:
 
 
 def test_compare_prints_a_row_per_solver(capsys):
-    code, out, err = run(capsys, "compare", "two_link", "--max-iter", "2")
+    # --max-time 1e6 (compare's default budget is 60 s): the iteration cap ends each run,
+    # never the machine's load
+    code, out, err = run(capsys, "compare", "two_link", "--max-iter", "2", "--max-time", "1e6")
     assert code == 0
     rows = parse_table(out)
     assert [r[0] for r in rows] == list(solvers.METHODS)
@@ -399,7 +401,8 @@ def test_compare_prints_a_row_per_solver(capsys):
 
 
 def test_compare_converged_newton_and_bfgs_agree_on_the_optimum(capsys):
-    code, out, _ = run(capsys, "compare", "two_link", "--solvers", "newton,bfgs")
+    code, out, _ = run(capsys, "compare", "two_link", "--solvers", "newton,bfgs",
+                       "--max-time", "1e6")  # convergence ends the runs, never the load
     assert code == 0
     rows = parse_table(out)
     assert [r[0] for r in rows] == ["newton", "bfgs"]

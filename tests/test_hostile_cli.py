@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ci_require import require
 
 from lienewton.harness.cli import app as cli
 
@@ -107,7 +108,7 @@ def test_json_stdout_is_one_object_even_with_ipopts_own_log():
     """IPOPT's ``print_level`` writes to the C stdout, past ``sys.stdout``: under ``--json``
     it goes to stderr, and stdout holds the record alone (a subprocess, so that the
     descriptors are real)."""
-    pytest.importorskip("cyipopt")
+    require("cyipopt-wheels", "cyipopt")
     p = subprocess.run([sys.executable, "-m", "lienewton", "solve", "two_link", "--solver",
                         "ipopt", "--option", "print_level=5", "--json"],
                        capture_output=True, text=True, timeout=600)  # fmt: skip

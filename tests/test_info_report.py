@@ -176,11 +176,13 @@ def test_info_on_dm_control_acrobot_is_usable():
 
 @pytest.fixture(scope="module")
 def two_link_report(tmp_path_factory):
-    """(folder, exit code, stdout, stderr) of `report two_link --solvers newton --quick`."""
+    """(folder, exit code, stdout, stderr) of `report two_link --solvers newton`, whose
+    budget (--budget 1e6, not --quick's 5 s, which report refuses beside it) never ends a
+    run: the iteration cap does, never the machine's load."""
     out = tmp_path_factory.mktemp("report") / "two_link"
     code, stdout, stderr = _main(
-        ["report", "two_link", "--solvers", "newton", "--out", str(out), "--quick", "--progress",
-         "--budget", "1e6"]  # the iteration cap ends the run, never the machine's load
+        ["report", "two_link", "--solvers", "newton", "--out", str(out), "--progress",
+         "--budget", "1e6"]
     )
     return out, code, stdout, stderr
 
@@ -197,7 +199,7 @@ def test_report_writes_the_folder_with_the_verdict(two_link_report):
     text = (out / "summary.md").read_text(encoding="utf-8")
     assert "### MuJoCo validation (newton)" in text
     assert "- verdict: " in text  # harness.validate's last line
-    assert "- solvers: newton (--quick)" in text
+    assert "- solvers: newton\n" in text
     verdict = next(line for line in stdout.splitlines() if line.startswith("validation ("))
     assert verdict.startswith("validation (newton): verdict: ")
     assert f"summary: {out / 'summary.md'}" in stdout
@@ -248,14 +250,17 @@ def test_parse_solvers_all_is_every_method():
     from lienewton import solvers
 
     assert report_cmd.parse_solvers("all") == list(solvers.METHODS)
-    assert report_cmd.parse_solvers("bfgs, newton,bfgs") == ["bfgs", "newton"]
+    assert report_cmd.parse_solvers("bfgs, newton") == ["bfgs", "newton"]
+    with pytest.raises(common.UsageError, match="'bfgs' given more than once"):
+        report_cmd.parse_solvers("bfgs, newton,bfgs")
 
 
 # --------------------------------------------------------------------------- compare
 
 
 def test_compare_progress_leaves_stdout_unchanged():
-    argv = ["compare", "two_link", "--solvers", "newton,bfgs"]
+    # --max-time 1e6: convergence ends both runs, never the 60 s default budget under load
+    argv = ["compare", "two_link", "--solvers", "newton,bfgs", "--max-time", "1e6"]
     code, plain, plain_err = _main(argv)
     assert code == 0 and plain_err == ""  # stderr is not a terminal: no bar by default
     code, out, err = _main([*argv, "--progress"])

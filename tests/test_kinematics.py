@@ -40,6 +40,7 @@ from fractions import Fraction
 import mujoco
 import numpy as np
 import pytest
+from ci_require import require
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -214,10 +215,8 @@ THIRD_PARTY = [
     "dist, rel, site", THIRD_PARTY, ids=[r[1].split("/")[-2] for r in THIRD_PARTY]
 )
 def test_third_party_robot_as_shipped_matches_mujoco(dist, rel, site):
-    try:
-        path = package_file(f"package:{dist}/{rel}", "test")
-    except models.ProblemError as e:
-        pytest.skip(str(e))
+    require(dist)  # not installed: a skip, or CI's failure; any other error fails
+    path = package_file(f"package:{dist}/{rel}", "test")
     model = models.load_mjcf(path, ignore=("frictionloss",))
     m = compile_source(path, ignore=("frictionloss",))
     lo, hi = model.range[:, 0], model.range[:, 1]

@@ -31,6 +31,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.sparse
+from ci_require import require
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 from test_solvers_al import HS71, assert_kkt, random_qps
@@ -361,7 +362,10 @@ def test_the_acceleration_refuses_the_saddles_and_maxima_it_converges_to(axes, s
         assert acc.success is (k == longest), acc.note
         if k == longest:  # the KKT test passed (to tol, ctol) at that point
             assert acc.stationarity <= 1e-8 and acc.violation <= 1e-6
-            np.testing.assert_allclose(acc.x, kkt_x, rtol=0, atol=1e-3 * axes.min())
+            # the KKT test's ctol 1e-6 pins x radially to ~ctol·a/2 ≤ 2e-6·axes.min() (the
+            # axes span at most 4x); measured ≤ 2.9e-8·axes.min() over 400 examples, and the
+            # start was up to 1e-4·axes.min() away, so this bound also says the steps moved in
+            np.testing.assert_allclose(acc.x, kkt_x, rtol=0, atol=1e-5 * axes.min())
         else:
             assert np.linalg.eigvalsh(reduced_hessian(problem, kkt_x, lam, [True])).min() < 0
             assert acc.note in ("the step's quadratic program has no solution",
@@ -641,7 +645,7 @@ def test_the_accelerated_two_link_meets_casadi_ipopt(two_link):
     """The torque-limited two-link: the accelerated run's J is IPOPT's (CasADi SX, exact
     Hessian, the same transcription and rows, tol 1e-10) to 1e-8 relative, with the same
     rows within 1e-6 of a bound."""
-    pytest.importorskip("casadi")
+    require("casadi", "casadi")
     from lienewton.harness.bench import casadi_peer
     from lienewton.harness.bench.limits_rows import _same_active
 
@@ -765,7 +769,7 @@ def test_a_degenerate_active_set_is_accelerated_by_the_steps_qp():
     J as IPOPT on our derivatives, and fewer Hessians than the plain PHR loop."""
     from lienewton.harness.bench import limits_rows, peer_cases
 
-    pytest.importorskip("cyipopt")
+    require("cyipopt-wheels", "cyipopt")
     nodes = peer_cases.LADDER_NODES
     obj9 = limits_rows._ladder_objective(9, nodes)
     obj, x0 = limits_rows._inserted(obj9, obj9.x0, 51, nodes)

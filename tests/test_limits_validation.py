@@ -35,6 +35,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from ci_require import require
 
 from lienewton import solvers
 from lienewton.dynamics.build import build
@@ -243,7 +244,7 @@ def _signs_ok(c, lam, lower, upper, tol=1e-6) -> np.ndarray:
 
 
 def test_two_link_hard_torque_limits_equal_casadi_ipopt():
-    pytest.importorskip("casadi")
+    require("casadi", "casadi")
     from lienewton.harness.bench import casadi_peer
 
     built = _torque_limited()
@@ -268,7 +269,7 @@ def test_two_link_hard_torque_limits_equal_casadi_ipopt():
 
 def test_peer_rows_equal_ours_in_both_forms():
     """The expanded SX graph and the mapped form give our f and our constraint rows."""
-    ca = pytest.importorskip("casadi")
+    ca = require("casadi", "casadi")
     from lienewton.harness.bench import casadi_peer
 
     built = _torque_limited()
@@ -291,7 +292,7 @@ def test_servo_ctrl_rows_equal_casadi_ipopt(tmp_path):
     the shoulder down to −1.97 rad and the elbow up to 2.73 (kp 50, kv 5): ctrlranges
     [−1.85, 0.3] and [0, 2.5] bind mid-motion and hold the ends; the peer reaches our J with
     the same active set."""
-    pytest.importorskip("casadi")
+    require("casadi", "casadi")
     from lienewton.harness.bench import casadi_peer
 
     xml = TWO_LINK_XML
@@ -401,7 +402,7 @@ ARM6_XML = """<mujoco model="arm6">
 def test_peer_so3_log_equals_scipys_rotation_vector():
     """The peer's SX log(R) (θ/(2 sin θ) vee(R − Rᵀ), its series near θ = 0) against scipy's
     rotation vector, from θ = 1e-7 to 3 rad, and a finite Jacobian at R = I."""
-    ca = pytest.importorskip("casadi")
+    ca = require("casadi", "casadi")
     from scipy.spatial.transform import Rotation
 
     from lienewton.harness.bench import casadi_peer
@@ -422,7 +423,7 @@ def test_peer_position_and_orientation_target_on_a_six_joint_arm(tmp_path):
     """A 6-joint spatial arm whose tool site must reach, at t_f, the pose MuJoCo gives it at
     another configuration (every end free: six rows for six joints).  From our optimum IPOPT
     stays there: J to 1e-8 relative, the target rows and their multipliers equal."""
-    pytest.importorskip("casadi")
+    require("casadi", "casadi")
     from lienewton.harness.bench import casadi_peer
 
     (tmp_path / "arm6.xml").write_text(ARM6_XML)

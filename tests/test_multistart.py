@@ -17,6 +17,7 @@ import dataclasses
 import io
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -35,7 +36,8 @@ from lienewton.models.errors import ProblemError
 from lienewton.models.problem import load_problem
 from lienewton.solvers.result import Status
 
-PANDA = "models/robots/panda_urdf.toml"
+ROOT = Path(__file__).resolve().parents[1]
+PANDA = ROOT / "models" / "robots" / "panda_urdf.toml"
 
 
 def _main(argv: list[str]) -> tuple[int, str, str]:
@@ -47,9 +49,8 @@ def _main(argv: list[str]) -> tuple[int, str, str]:
 
 @pytest.fixture(scope="module")
 def panda():
-    from pathlib import Path
 
-    return build(load_problem(Path(__file__).resolve().parents[1] / PANDA))
+    return build(load_problem(PANDA))
 
 
 @pytest.fixture(scope="module")
@@ -101,9 +102,8 @@ def test_eight_starts_on_the_motion_before_hard_limits_find_j_at_most_290():
     the guess reaches 470.78, and eight starts find 209.28 and keep it (measured).  With the
     velocity limits hard (the default now) those lower minima break them, and the test above
     holds there (best 382.83)."""
-    from pathlib import Path
 
-    problem = load_problem(Path(__file__).resolve().parents[1] / PANDA)
+    problem = load_problem(PANDA)
     built = build(problem.replace(limits_joints="soft"))
     assert built.objective.constraints is None  # nothing hard left on this arm
     found = ms.multistart(built, "newton", 8, 0)
@@ -139,7 +139,7 @@ def test_minima_obey_the_distinctness_rule(panda_8):
 
 @pytest.mark.slow  # 8 Newton runs on the Panda again (25-50 s); the API test above is fast
 def test_solve_cli_starts_json_block(panda):
-    code, out, err = _main(["solve", PANDA, "--starts", "8", "--json"])
+    code, out, err = _main(["solve", str(PANDA), "--starts", "8", "--json"])
     assert code == 0, err
     rec = json.loads(out)
     block = rec["starts"]

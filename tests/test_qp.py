@@ -15,13 +15,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse
+from ci_require import require
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from lienewton.solvers.banded import BandedHessian
 from lienewton.solvers.qp import solve_qp
 
-ca = pytest.importorskip("casadi")
+ca = require("casadi", "casadi")
 
 
 def banded_qp(rng, n, b, m, me, box, indefinite_shift=None):

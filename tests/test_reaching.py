@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ci_require import require
 
 from lienewton import solvers
 from lienewton.dynamics.build import build
@@ -255,7 +256,7 @@ def test_casadi_peer_with_a_free_end_and_a_target_reaches_our_optimum(tip):
     """The peer takes the same target rows (its own forward kinematics in SX) and the free
     ends as one variable each; from our optimum IPOPT stays there: J to 1e-8 relative, the
     rows and their multipliers equal."""
-    pytest.importorskip("casadi")
+    require("casadi", "casadi")
     from lienewton.harness.bench import casadi_peer
 
     _, built, result = tip
@@ -273,7 +274,7 @@ def test_casadi_peer_with_a_free_end_and_a_target_reaches_our_optimum(tip):
 
 
 def test_casadi_peer_forms_agree_on_a_free_end_target_problem(tip):
-    ca = pytest.importorskip("casadi")
+    ca = require("casadi", "casadi")
     from lienewton.harness.bench import casadi_peer
 
     _, built, result = tip

@@ -130,7 +130,8 @@ def test_two_link_refines_to_the_continuous_optimum(two_link):
     ref = refine.refine(two_link, rtol=1e-4)
     assert ref.converged and ref.status == refine.CONVERGED
     funs = [lv.fun for lv in ref.levels]
-    assert funs[0] == pytest.approx(TWO_LINK_J.value, abs=5e-3)  # the bundled 9 control points
+    # the bundled 9 control points: the pin's J, to its 1e-9 relative (measured 8e-16)
+    assert funs[0] == pytest.approx(TWO_LINK_J.value, rel=1e-9), TWO_LINK_J.explain(funs[0])
     assert [lv.control_points for lv in ref.levels] == [9, 15, 27, 51, 99][: len(funs)]
     for prev, lv in zip(ref.levels, ref.levels[1:], strict=False):
         # J never rises: each warm start is the coarser motion (quadrature error ~1e-8)
@@ -144,7 +145,9 @@ def test_two_link_refines_to_the_continuous_optimum(two_link):
     assert abs(ref.estimate - funs[-1]) <= 1e-4 * abs(funs[-1]) and ref.estimate <= funs[-1]
     assert 0 < ref.error_estimate <= 1e-4 * abs(funs[-1])
     assert ref.order is not None and 3 < ref.order < 6  # cubic splines: ~4 measured
-    assert ref.gap(0) == pytest.approx(TWO_LINK_J.value / TWO_LINK_J_STAR.value - 1, abs=0.002)
+    # the gap inherits the estimate's error against J* (the --refine 1e-6 pin): measured
+    # 2.1e-5 in J (3.5e-7 relative) at this rtol 1e-4, 3.6e-7 in the gap
+    assert ref.gap(0) == pytest.approx(TWO_LINK_J.value / TWO_LINK_J_STAR.value - 1, abs=5e-5)
     assert ref.built.objective.spline.n_ctrl == ref.levels[-1].control_points
     assert ref.fun == funs[-1]
     record = json.loads(json.dumps(ref.to_json(), allow_nan=False))

@@ -31,7 +31,6 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import time
 import tomllib
@@ -40,6 +39,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from ci_require import require
 
 from lienewton import solvers
 from lienewton.dynamics.build import build
@@ -63,11 +63,9 @@ PANDA_END = (30.0, -20.0, 20.0, -30.0, 20.0, 120.0, 60.0)
 
 
 def _require(name: str) -> None:
+    """pip install -e '.[robots]'; CI's test extra has them (fails there without)."""
     dist = tomllib.loads(ROBOTS[name].read_text())["mjcf"].removeprefix("package:")
-    try:
-        importlib.metadata.distribution(dist.split("/")[0])
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip(f"{dist.split('/')[0]} is not installed (pip install -e '.[robots]')")
+    require(dist.split("/")[0])
 
 
 def _solve(obj, x0=None):

@@ -16,13 +16,13 @@ and ∇²J checked against central differences.
 
 from __future__ import annotations
 
-import importlib.metadata
 import time
 import tomllib
 
 import mujoco
 import numpy as np
 import pytest
+from ci_require import require
 
 from lienewton import dynamics, solvers
 from lienewton.dynamics.build import build
@@ -40,10 +40,7 @@ ARMS = ("arx5", "vx300s", "z1", "yumi", "jaco", "pusher", "ur5_urdf", "panda_urd
 
 
 def _require(name: str) -> None:
-    try:
-        importlib.metadata.distribution(DIST[name])
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip(f"{DIST[name]} is not installed (pip install -e '.[robots]')")
+    require(DIST[name])  # pip install -e '.[robots]'; CI's test extra has them (fails there)
 
 
 @pytest.fixture(scope="module")

@@ -463,8 +463,9 @@ def test_chain_inner_methods_agree(chain_runs):
 def test_infeasible_problem_ends_infeasible_at_the_smallest_violation(method):
     result = run(infeasible_problem(), method)
     assert result.status is Status.INFEASIBLE and not result.success
-    assert result.constraint_violation == pytest.approx(0.5, rel=1e-3)
-    assert result.x.sum() == pytest.approx(1.5, abs=1e-3)
+    # measured: 1.1e-9 relative from 0.5 and 5.7e-10 from 1.5 for all three methods
+    assert result.constraint_violation == pytest.approx(0.5, rel=1e-6)
+    assert result.x.sum() == pytest.approx(1.5, abs=1e-6)
     smallest = min(r.violation for r in result.history)
     assert result.constraint_violation <= smallest + 1e-12
     assert "linear row" in result.detail and result.worst_constraint.startswith("linear row")

@@ -16,29 +16,31 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ci_require import require
+from regression import ARX5
 
 from lienewton import solvers
 from lienewton.dynamics.build import build
 from lienewton.models.problem import load_problem
 from lienewton.solvers import BandedHessian, Status
 
+ARX5_J = float(ARX5.value[1])  # what `lienewton solve` prints (tests/regression.py)
+
 
 @pytest.fixture(scope="module")
 def arx5():
-    try:
-        problem = load_problem("arx5")
-    except FileNotFoundError as e:  # robosuite-models (the test extra)
-        pytest.skip(str(e))
+    require("robosuite-models")  # the test extra: CI fails without it
+    problem = load_problem("arx5")
     return problem, build(problem).objective
 
 
 def test_the_al_point_is_a_local_minimum_of_the_box_constrained_cost(arx5):
-    pytest.importorskip("cyipopt")
+    require("cyipopt-wheels", "cyipopt")
     problem, obj = arx5
     cons = obj.constraints
     ours = solvers.minimize(obj, "newton", tol=1e-6, criterion="relative")
     assert ours.status is Status.CONVERGED, ours.message
-    assert ours.fun == pytest.approx(61.2223558, rel=1e-7)
+    assert ours.fun == pytest.approx(ARX5_J, rel=1e-7), ARX5.explain(ours.fun)
     c = cons.values(ours.x)
     assert np.minimum(cons.upper - c, c - cons.lower).min() > 30.0  # no row near a bound
     assert np.abs(ours.multipliers).max() == 0.0
@@ -63,17 +65,17 @@ def test_the_al_point_is_a_local_minimum_of_the_box_constrained_cost(arx5):
     assert np.linalg.eigvalsh(H[np.ix_(free, free)]).min() > 0
 
 
-@pytest.mark.parametrize("options, J", [({}, 19.2528793),
-                                        ({"mu_strategy": "adaptive"}, 33.4260145)])
-def test_ipopts_other_points_are_kkt_points_for_us_too(arx5, options, J):
+@pytest.mark.parametrize("options", [{}, {"mu_strategy": "adaptive"}], ids=["monotone", "adaptive"])
+def test_ipopts_other_points_are_kkt_points_for_us_too(arx5, options):
     """IPOPT's answers depend on its barrier strategy (measured: 19.25 with the monotone
-    default, 33.43 with ``mu_strategy=adaptive``): other local minima, each a KKT point
-    where our augmented Lagrangian, started there, stays."""
-    pytest.importorskip("cyipopt")
+    default, 33.43 with ``mu_strategy=adaptive``, with cyipopt-wheels 1.7's IPOPT and MUMPS;
+    another build may find others, so no J is pinned): other local minima than ours from the
+    guess, each a KKT point where our augmented Lagrangian, started there, stays."""
+    require("cyipopt-wheels", "cyipopt")
     _, obj = arx5
     theirs = solvers.minimize(obj, "ipopt", tol=1e-6, criterion="relative", **options)
     assert theirs.status is Status.CONVERGED
-    assert theirs.fun == pytest.approx(J, rel=1e-6)
+    assert abs(theirs.fun - ARX5_J) > 1e-3 * ARX5_J  # not the point ours reach from the guess
     ours = solvers.minimize(obj, "newton", x0=theirs.x, tol=1e-6, criterion="relative")
     assert ours.status is Status.CONVERGED and ours.nit <= 2
     assert ours.fun == pytest.approx(theirs.fun, rel=1e-7)

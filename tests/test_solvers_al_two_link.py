@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ci_require import require
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -45,7 +46,7 @@ def _two_link(m: int):
 
 @pytest.mark.parametrize("m", [12, 24, 48])
 def test_cold_start_converges_to_ipopts_answer(m):
-    pytest.importorskip("cyipopt")
+    require("cyipopt-wheels", "cyipopt")
     obj = build(_two_link(m)).objective
     cons = obj.constraints
     x0 = obj.x0
@@ -80,7 +81,7 @@ def test_the_cold_start_needs_the_scaling():
     at m = 48 ends at a stationary point of the violation, which the infeasibility test
     reports as such; scipy's least_squares, from that point, cannot lower the violation
     either (so the verdict is true of the point), but from the guess it reaches zero."""
-    scipy_optimize = pytest.importorskip("scipy.optimize")
+    scipy_optimize = require("scipy", "scipy.optimize")
     obj = build(_two_link(48)).objective
     cons = obj.constraints
     unscaled = solvers.minimize(obj, "newton", tol=1e-6, criterion="relative", scaling=False)

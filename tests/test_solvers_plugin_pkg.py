@@ -211,7 +211,7 @@ def test_sweep_report_profiles_judge_the_plugin_by_the_harness(capsys, pool_csv)
 def test_report_runs_the_plugin(capsys, tmp_path):
     out = tmp_path / "report"
     code, stdout, _ = run(capsys, "report", "two_link", "--solvers", "newton,example_powell",
-                          "--quick", "--starts", "1", "--out", out,
+                          "--budget", "1e6", "--starts", "1", "--out", out,
                           "--option", "example_powell.xtol=1e-3")  # fmt: skip
     assert code == 0
     text = (out / "summary.md").read_text()

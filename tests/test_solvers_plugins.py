@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 import scipy.sparse
+from ci_require import require
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -38,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SAME_J = 1e-8  # relative agreement of two methods' J at one minimum (issue 20)
 TIGHT = 1e-8  # ‖pg‖ both sides stop at for that comparison
 
-cyipopt = pytest.importorskip("cyipopt", reason="the ipopt extra (cyipopt-wheels)")
+cyipopt = require("cyipopt-wheels", "cyipopt")
 
 
 @pytest.fixture(scope="module")
@@ -387,7 +388,7 @@ def test_every_adapter_is_registered_with_its_capabilities():
 def test_the_bench_section_pairs_ipopt_with_newton_and_casadi():
     """``lienewton bench --section ipopt --quick``: the rows it reports (the figures are
     timings, so only their presence and the J agreements are checked)."""
-    pytest.importorskip("casadi")
+    require("casadi", "casadi")
     from lienewton.harness.bench import sections
 
     rows = sections.run(sections.QUICK, ("ipopt",), progress=lambda m: None).rows

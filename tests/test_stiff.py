@@ -11,6 +11,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from ci_require import require
 from hypothesis import HealthCheck, assume, given, settings
 
 import randmodels
@@ -165,7 +166,10 @@ def test_the_default_step_is_chosen_stable_and_passes(stiff_problem):
     _, built, x = stiff_problem
     v = V.validate(built, x)
     tau = v.stiffness.tau
-    assert v.stiffness.smallest.joint == "tip" and tau == pytest.approx(1e-4, rel=0.01)
+    # I/d = 1e-6 / 0.01: the tip's inertia is isotropic about its centre of mass, on the
+    # joint's axis, so it couples to no other joint and 1/(M⁻¹)_ii is 1e-6 at every pose
+    # (measured 1.2e-15 relative from 1e-4)
+    assert v.stiffness.smallest.joint == "tip" and tau == pytest.approx(1e-4, rel=1e-12)
     assert v.timestep_source == "chosen"
     assert v.replay.timestep <= S.SAFETY * S.RK4_REAL_BOUND * tau
     assert v.replay.timestep == S.stable_timestep(built.objective.spline.t_f, v.step_bound)
@@ -198,10 +202,10 @@ def test_cli_validate_reports_the_step_and_the_integrator(stiff_problem, capsys)
 
 
 def _require(dist: str) -> None:
-    try:
-        importlib.metadata.distribution(dist)
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip(f"{dist} is not installed")
+    require(dist)  # skipped when not installed, failed in CI (which installs them)
+
+
+PR2_MJCF = "package:robosuite-models/robosuite_models/assets/robots/pr2/robot.xml"
 
 
 @pytest.mark.slow
@@ -215,11 +219,22 @@ def test_pr2_passes_with_the_step_chosen_for_its_head_damping(capsys):
     v = V.validate(built, x)
     print(v.verdict_line())
     assert v.stiffness.smallest.joint == "head_tilt_joint"
-    assert v.stiffness.tau == pytest.approx(6.8e-4, rel=0.02)
+    # MuJoCo's own figure at the start pose (the head at 0, 0): 1/(M⁻¹)_ii over the joint's
+    # damping.  validate's is the smallest over the plan's poses, so at most the start's and
+    # at least the smallest over the head's range: 0.0056 % below it (0.0681332 against
+    # 0.0681370 kg·m², the least of 50 random poses); measured equal to the start's, 1e-15
+    xml = importlib.metadata.distribution("robosuite-models").locate_file(PR2_MJCF.split("/", 1)[1])
+    m = mujoco.MjModel.from_xml_path(str(xml))
+    d = mujoco.MjData(m)
+    i = int(m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "head_tilt_joint")])
+    mujoco.mj_fwdPosition(m, d)  # qpos0: every joint at 0, the start's head
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    assert v.stiffness.tau == pytest.approx(1 / np.linalg.inv(M)[i, i] / m.dof_damping[i],
+                                            rel=1e-4)  # fmt: skip
     assert v.timestep_source == "chosen" and v.replay.timestep < 1e-3
     assert v.verdict == "pass" and v.decided_by == "replay", v.verdict_line()
-    spec = "package:robosuite-models/robosuite_models/assets/robots/pr2/robot.xml"
-    assert main(["info", spec, "--ignore", "frictionloss"]) == 0
+    assert main(["info", PR2_MJCF, "--ignore", "frictionloss"]) == 0
     out = capsys.readouterr().out
     assert "smallest joint time constant: joint 'head_tilt_joint' 0.00068 s" in out
     assert "RK4 needs dt ≤ 0.000949 s" in out

@@ -4,13 +4,14 @@ share is small for a consistent plan and large without the feedforward."""
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import regression
+from ci_require import require
 
 from lienewton import solvers
 from lienewton.dynamics.build import build
@@ -24,18 +25,13 @@ ROBOTS = MODELS / "robots"
 
 # Arms whose optimum drifts open loop (measured at 2 ms, Newton at tol 1e-6 relative):
 # the shipped problems with a longer t_f, so that the unstable motion has time to diverge.
-DRIFTING = {  # problem file -> (t_f, measured open-loop drift, rad)
-    "arx5": (3.0, 1.1),
-    "panda_urdf": (4.0, 3.95),
-    "ur5_urdf": (4.0, 7.42),
-}
+# name -> Pin((t_f, measured open-loop drift, rad)): tests/regression.py, with their spread
+# across BLAS kernels.
+DRIFTING = regression.DRIFTING
 
 
 def _require(dist: str) -> None:
-    try:
-        importlib.metadata.distribution(dist)
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip(f"{dist} is not installed")
+    require(dist)  # skipped when not installed, failed in CI (which installs them)
 
 
 def _dist(path: Path) -> str:
@@ -49,13 +45,14 @@ def _solve(problem):
     return built, res.x
 
 
-def _check_both_parts(v: V.Validation, drift: float) -> None:
+def _check_both_parts(v: V.Validation, drift: float, pin: regression.Pin | None = None) -> None:
     """The verdict of a plan that drifts by ``drift`` rad open loop: consistent by the
     windowed replay, the drift said, tracked to ≤ 1e-2 rad, both in the verdict line."""
     line = v.verdict_line()
     assert v.verdict == "pass", line
     assert v.decided_by == "windowed" and v.replay.error > 0.1
-    assert v.replay.error == pytest.approx(drift, rel=0.05)
+    # the pins' spread across BLAS kernels: up to 1.9e-5 relative (tests/regression.py)
+    assert v.replay.error == pytest.approx(drift, rel=1e-3), pin and pin.explain(v.replay.error)
     assert v.tracking.error <= 1e-2 and v.tracking.error < 1e-3 * v.replay.error
     assert line.startswith("verdict: PASS: consistent (windowed ")
     assert f"; open loop drifts {v.replay.error:.3g} rad (" in line
@@ -73,11 +70,11 @@ def _check_both_parts(v: V.Validation, drift: float) -> None:
 def test_drifting_arm_plans_are_consistent_and_tracked(name):
     path = ROBOTS / f"{name}.toml"
     _require(_dist(path))
-    t_f, drift = DRIFTING[name]
+    t_f, drift = DRIFTING[name].value
     built, x = _solve(load_problem(path).replace(t_f=t_f))
     v = V.validate(built, x)
     print(f"{name} (t_f {t_f:g} s): {v.verdict_line()}")
-    _check_both_parts(v, drift)
+    _check_both_parts(v, drift, DRIFTING[name])
     # the feedback corrects a drift of radians with a sliver of the planned force
     assert v.tracking.feedback_share <= 1e-4
 
@@ -86,13 +83,14 @@ def test_drifting_arm_plans_are_consistent_and_tracked(name):
 # its MJCFs only, not its simulator's dependencies).  Motions of this file.
 ROBOSUITE = {
     "ur5e": (  # drift measured with robosuite 1.5.2 (issue 21 quoted 5.76: 4 starts find
-        3.0, 4.65,  # a minimum drifting 5.66, so another minimum or another robosuite)
+        # a minimum drifting 5.66, so another minimum or another robosuite): the pin
+        3.0, regression.DRIFTING_ROBOSUITE["ur5e"],
         {"shoulder_pan_joint": (0, 60), "shoulder_lift_joint": (-90, -60),
          "elbow_joint": (0, 60), "wrist_1_joint": (-90, -60), "wrist_2_joint": (0, 30),
          "wrist_3_joint": (0, 30)},
     ),
     "iiwa": (
-        4.0, 4.57,
+        4.0, regression.DRIFTING_ROBOSUITE["iiwa"],
         {"joint_1": (0, 45), "joint_2": (0, 30), "joint_3": (0, 30), "joint_4": (0, -45),
          "joint_5": (0, 30), "joint_6": (0, 30), "joint_7": (0, 30)},
     ),
@@ -116,11 +114,11 @@ def robosuite_problem(tmp_path: Path, robot: str, t_f: float, poses: dict) -> Pa
 @pytest.mark.parametrize("robot", sorted(ROBOSUITE))
 def test_robosuite_arms_drift_and_are_tracked(tmp_path, robot):
     _require("robosuite")
-    t_f, drift, poses = ROBOSUITE[robot]
+    t_f, pin, poses = ROBOSUITE[robot]
     built, x = _solve(load_problem(robosuite_problem(tmp_path, robot, t_f, poses)))
     v = V.validate(built, x)
     print(f"robosuite {robot}: {v.verdict_line()}")
-    _check_both_parts(v, drift)
+    _check_both_parts(v, pin.value, pin)
 
 
 # -- the feedback's share -----------------------------------------------------------------

@@ -13,12 +13,13 @@
 
 from __future__ import annotations
 
-import importlib.metadata
+from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 import scipy.linalg
+from ci_require import require
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -30,14 +31,12 @@ from lienewton.harness.validation import validate as V
 from lienewton.harness.validation.stiffness import step_times
 from lienewton.models.problem import load_problem
 
+ROOT = Path(__file__).resolve().parents[1]
 DT = 0.002
 
 
 def _require(dist: str) -> None:
-    try:
-        importlib.metadata.distribution(dist)
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip(f"{dist} is not installed (pip install -e '.[robots]')")
+    require(dist)  # pip install -e '.[robots]'; CI's test extra has them (fails there without)
 
 
 @settings(max_examples=25, deadline=None)
@@ -125,7 +124,7 @@ def test_the_force_source_copy_applies_ctrl_as_its_force():
     assert m.actuator_biastype[0] == mujoco.mjtBias.mjBIAS_AFFINE and m.actuator_ctrllimited[0]
 
 
-def _solve(name: str):
+def _solve(name: str | Path):
     built = build(load_problem(name))
     r = solvers.minimize(built.objective, method="newton")
     assert r.status == solvers.Status.CONVERGED, r.message
@@ -144,7 +143,7 @@ def test_the_cartpole_plan_is_tracked_by_lqr_within_the_criterion():
     """The shipped cart-pole swing-up: validate's tracking replay is the LQR (the JSON says
     so) and tracks the plan within the trackability criterion, below its open-loop drift."""
     _require("dm-control")
-    built, x = _solve("models/robots/cartpole.toml")
+    built, x = _solve(ROOT / "models" / "robots" / "cartpole.toml")
     v = V.validate(built, x, DT)
     assert isinstance(v.gains, tracking.LQRGains)
     assert v.to_json()["tracking"]["gains"]["law"] == "lqr"
@@ -161,7 +160,7 @@ def test_the_double_pendulum_is_tracked_where_joint_space_pd_lets_it_fall():
     on the cart alone, lets the poles fall (measured 5.5 rad) and the open loop drifts by
     radians."""
     _require("gymnasium")
-    built, x = _solve("models/robots/double_pendulum.toml")
+    built, x = _solve(ROOT / "models" / "robots" / "double_pendulum.toml")
     m, _ = RM.replay_model(built, DT)
     fb, gains = tracking.feedback(built, x, m, DT)
     assert isinstance(gains, tracking.LQRGains) and fb.K is not None

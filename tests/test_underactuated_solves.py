@@ -23,6 +23,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from ci_require import require
 
 from lienewton import solvers
 from lienewton.dynamics.build import build
@@ -46,7 +47,7 @@ def _require_dm_control() -> None:
 
 
 def _peer():
-    pytest.importorskip("casadi")
+    require("casadi", "casadi")
     import swingup_peer
 
     return swingup_peer

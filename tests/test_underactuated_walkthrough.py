@@ -55,7 +55,13 @@ def _require_dm_control() -> None:
 
 def _run(commands, tmp_path: Path, capsys) -> dict[str, tuple[int, str, str, Path | None]]:
     """Run each command (a report into tmp_path) from the checkout: {command: (exit code,
-    stdout, comment, report folder)}."""
+    stdout, comment, report folder)}.
+
+    A report also gets ``--budget 1e6``, as tests/test_paper.py's runs do: its starts then
+    end at the iteration cap (report's MAX_ITER) or at convergence, never at the 30 s
+    default budget per run, so which start is kept (and whether any converges) does not
+    depend on the machine's load.  The page's command, run by a reader on an idle machine,
+    ends the same way within its default budget."""
     outs = {}
     for args, comment in commands:
         args = list(args)
@@ -64,6 +70,8 @@ def _run(commands, tmp_path: Path, capsys) -> dict[str, tuple[int, str, str, Pat
             i = args.index("--out") + 1
             folder = tmp_path / Path(args[i]).name
             args[i] = str(folder)
+            assert "--budget" not in args and "--quick" not in args, args
+            args += ["--budget", "1e6"]
         code = main(args)
         captured = capsys.readouterr()
         if code != 0:  # validate's FAIL, or an error: what it said, for a failure's report
@@ -97,6 +105,10 @@ def _check_report(folder: Path, name: str, verdict: str) -> None:
     assert f"verdict: {verdict}" in summary
 
 
+# report's 4 starts each run to convergence or to its 1000-iteration cap (--budget 1e6):
+# the whole test took 190 s with the machine's other core busy, and over 300 s (the
+# default timeout) with both busy
+@pytest.mark.timeout(900)
 def test_readme_acrobot_runs_as_written(tmp_path, capsys, monkeypatch):
     """README "Underactuated systems": info poses the passive shoulder, Newton's augmented
     Lagrangian converges to the J the comment gives, validate says FAIL because MuJoCo clamps

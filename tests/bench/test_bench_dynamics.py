@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ci_require import require
 
 from lienewton import dynamics, models
 from lienewton.harness.bench.pinocchio_rows import pinocchio_derivatives
 from randmodels import chain_xml
 
-pin = pytest.importorskip("pinocchio")
+pin = require("pin", "pinocchio")
 
 T = 256
 N = 7
@@ -79,13 +80,18 @@ def test_pin_loop(benchmark, chain):
 def test_pin_floor(benchmark, pin_floor_model, chain):
     q = chain[2][0][:, :1].copy()
     pd = pin_floor_model.createData()
+    tau = np.empty_like(q)
 
     def loop():
-        for t in range(q.shape[0]):
-            pin.rnea(pin_floor_model, pd, q[t], q[t], q[t])
+        for t in range(q.shape[0]):  # copying τ out, as test_pin_loop copies its matrices
+            tau[t] = pin.rnea(pin_floor_model, pd, q[t], q[t], q[t])
+        return tau
 
     benchmark.extra_info["baseline"] = "test_pin_loop"
-    benchmark(loop)
+    out = benchmark(loop)
+    # what was timed is the 1-DOF chain's inverse dynamics: ours agree (7e-16 relative)
+    ours = dynamics.inverse_dynamics(models.load_mjcf(chain_xml(1, passive=False)), q, q, q)
+    assert np.abs(out - ours).max() <= 1e-12 * np.abs(ours).max()
 
 
 @pytest.mark.benchmark(group=GROUP)
@@ -108,7 +114,10 @@ def test_ours_first_derivatives(benchmark, chain):
 def test_ours_first_derivatives_2threads(benchmark, chain):
     model, _, (q, qd, qdd, _) = chain
     benchmark.extra_info["baseline"] = "test_pin_loop"
-    benchmark(dynamics.inverse_dynamics_derivatives, model, q, qd, qdd, threads=2)
+    out = benchmark(dynamics.inverse_dynamics_derivatives, model, q, qd, qdd, threads=2)
+    # the samples split over two threads, each computed as with one: bit for bit the same
+    one = dynamics.inverse_dynamics_derivatives(model, q, qd, qdd, threads=1)
+    assert all(np.array_equal(a, b) for a, b in zip(out, one, strict=True))
 
 
 @pytest.mark.benchmark(group=GROUP)
@@ -124,7 +133,9 @@ def test_ours_second_order(benchmark, chain):
 def test_ours_second_order_2threads(benchmark, chain):
     model, _, (q, qd, qdd, lam) = chain
     benchmark.extra_info["baseline"] = "test_pin_loop"
-    benchmark(dynamics.inverse_dynamics_second_order, model, q, qd, qdd, lam, threads=2)
+    out = benchmark(dynamics.inverse_dynamics_second_order, model, q, qd, qdd, lam, threads=2)
+    one = dynamics.inverse_dynamics_second_order(model, q, qd, qdd, lam, threads=1)
+    assert all(np.array_equal(a, b) for a, b in zip(out, one, strict=True))
 
 
 @pytest.mark.benchmark(group=GROUP)
@@ -142,6 +153,10 @@ def test_reference_first_derivatives(benchmark, chain):
     """The plain numpy reference path, for scale."""
     model, _, (q, qd, qdd, _) = chain
     benchmark.extra_info["baseline"] = "test_ours_first_derivatives"
-    benchmark.pedantic(
+    out = benchmark.pedantic(
         dynamics.reference.inverse_dynamics_derivatives, (model, q, qd, qdd), rounds=5
     )
+    # the same τ, ∂τ/∂q, ∂τ/∂q̇, M as the compiled path (measured ≤ 9e-16 relative)
+    compiled = dynamics.inverse_dynamics_derivatives(model, q, qd, qdd, threads=1)
+    for a, b in zip(out, compiled, strict=True):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()

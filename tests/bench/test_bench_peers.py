@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ci_require import require
 
 from lienewton import dynamics, models, solvers
 from lienewton.dynamics.build import build
@@ -18,8 +19,8 @@ from lienewton.harness.bench.pinocchio_rows import pinocchio_derivatives
 from lienewton.models.chains import chain_xml
 from lienewton.models.problem import load_problem
 
-ca = pytest.importorskip("casadi")
-pin = pytest.importorskip("pinocchio")
+ca = require("casadi", "casadi")
+pin = require("pin", "pinocchio")
 
 T = 256
 
@@ -55,10 +56,22 @@ def test_ours_newton_solve(benchmark, two_link):
 
 @pytest.mark.benchmark(group=GROUP_CASADI)
 def test_casadi_grad_hess(benchmark, two_link):
-    _, ref, peer = two_link
+    obj, ref, peer = two_link
     grad_f = peer.solver.get_function("nlp_grad_f")
     hess_l = peer.solver.get_function("nlp_hess_l")
-    benchmark(lambda: (grad_f(ref.x, []), hess_l(ref.x, [], 1.0, [])))
+    (f, g), H = benchmark(lambda: (grad_f(ref.x, []), hess_l(ref.x, [], 1.0, [])))
+    # CasADi's AD derivatives at ref.x are ours: J to 5e-16 relative, the gradient to 3e-13
+    # (1e-16 of its size at x0; near the optimum it is ~1e-2), the Hessian (its upper
+    # triangle) to 5e-16 relative
+    J, g_ours = obj.grad(ref.x)
+    assert float(f) == pytest.approx(J, rel=1e-12)
+    scale = np.abs(obj.grad(obj.x0)[1]).max()
+    np.testing.assert_allclose(np.asarray(g).ravel(), g_ours, rtol=0, atol=1e-12 * scale)
+    H_ours = obj.hess(ref.x)[2].to_dense()
+    H = np.asarray(H.full())
+    np.testing.assert_array_equal(H, np.triu(H))
+    H = H + np.triu(H, 1).T
+    np.testing.assert_allclose(H, H_ours, rtol=0, atol=1e-12 * np.abs(H_ours).max())
 
 
 @pytest.mark.benchmark(group=GROUP_CASADI)
@@ -103,13 +116,41 @@ def _baseline(benchmark, request):
 
 @pytest.mark.benchmark(group=GROUP_PIN)
 def test_ours_first_chain(benchmark, chain, request):
-    model, _, (q, qd, qdd, _) = chain
+    model, pm, (q, qd, qdd, _) = chain
     _baseline(benchmark, request)
-    benchmark(dynamics.inverse_dynamics_derivatives, model, q, qd, qdd, threads=1)
+    _, dq, dqd, M = benchmark(dynamics.inverse_dynamics_derivatives, model, q, qd, qdd, threads=1)
+    # Pinocchio's ∂τ/∂q, ∂τ/∂q̇ and M (measured ≤ 2e-15 relative on the four chains)
+    pin_out = pinocchio_derivatives(pm, pm.createData(), q, qd, qdd)
+    for k, ours in enumerate((dq, dqd, M)):
+        assert np.abs(ours - pin_out[:, k]).max() <= 1e-12 * max(1.0, np.abs(ours).max())
 
 
 @pytest.mark.benchmark(group=GROUP_PIN)
 def test_ours_second_order_chain(benchmark, chain, request):
-    model, _, (q, qd, qdd, lam) = chain
+    model, pm, (q, qd, qdd, lam) = chain
     _baseline(benchmark, request)
-    benchmark(dynamics.inverse_dynamics_second_order, model, q, qd, qdd, lam, threads=1)
+    tau, J, H = benchmark(dynamics.inverse_dynamics_second_order, model, q, qd, qdd, lam,
+                          threads=1)  # fmt: skip
+    n = q.shape[1]
+    # τ and ∂τ/∂x = [∂τ/∂q, ∂τ/∂q̇, M] are Pinocchio's (measured ≤ 2e-15 relative)
+    pd = pm.createData()
+    pin_tau = np.array([pin.rnea(pm, pd, q[t], qd[t], qdd[t]) for t in range(T)])
+    pin_J = np.concatenate(list(np.moveaxis(pinocchio_derivatives(pm, pd, q, qd, qdd), 1, 0)),
+                           axis=2)  # fmt: skip
+    assert np.abs(tau - pin_tau).max() <= 1e-12 * max(1.0, np.abs(pin_tau).max())
+    assert np.abs(J - pin_J).max() <= 1e-12 * max(1.0, np.abs(pin_J).max())
+    # Pinocchio's Python bindings have no second-order RNEA derivatives: H = Σλ∂²τ/∂x² is
+    # checked against central differences (h = 1e-5) of λᵀ∂τ/∂x from the first-derivative
+    # kernel, all 6n perturbed copies in one call (measured ≤ 1.1e-10 relative: h²
+    # truncation and rounding/h)
+    h = 1e-5
+    x = np.concatenate([q, qd, qdd], axis=1)
+    E = np.eye(3 * n) * h
+    xs = np.concatenate([x[:, None] + E, x[:, None] - E], axis=1).reshape(-1, 3 * n)
+    _, a, b, c = dynamics.inverse_dynamics_derivatives(
+        model, xs[:, :n], xs[:, n : 2 * n], xs[:, 2 * n :], threads=1
+    )
+    lam_J = np.einsum("ti,tsjik->tsjk", lam, np.concatenate([a, b, c], axis=2)
+                      .reshape(T, 2, 3 * n, n, 3 * n))  # fmt: skip
+    H_fd = (lam_J[:, 0] - lam_J[:, 1]) / (2 * h)
+    assert np.abs(H - H_fd).max() <= 1e-8 * np.abs(H).max()

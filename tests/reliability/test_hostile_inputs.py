@@ -503,24 +503,33 @@ def test_package_paths_stay_inside_the_distribution(tmp_path, capsys, spec, frag
     one_line(code, err, "info: key 'mjcf': ", *fragments)
 
 
-def test_a_symlink_out_of_the_install_folder_is_refused(tmp_path):
-    """A link planted inside site-packages pointing out of it resolves outside."""
-    import importlib.metadata
-
+def test_a_symlink_out_of_the_install_folder_is_refused(tmp_path, monkeypatch):
+    """A link planted in an install folder, and listed in its distribution's RECORD,
+    pointing out of that folder resolves outside: refused.  The distribution is a fake one
+    in tmp_path (a ``*.dist-info`` with its RECORD), put on sys.path, so that no test
+    writes into the venv; its plain file, listed the same way, resolves."""
     from lienewton.models.problem import package_file
 
-    root = Path(str(importlib.metadata.distribution("numpy").locate_file("")))
-    link = root / f"lienewton-test-link-{os.getpid()}.xml"
-    (tmp_path / "arm.xml").write_text(TWO_LINK_XML)
+    site = tmp_path / "site"
+    info = site / "lienewton_fake_dist-1.0.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: lienewton-fake-dist\n"
+                                   "Version: 1.0\n")  # fmt: skip
+    (info / "RECORD").write_text("fake/arm.xml,,\nfake/link.xml,,\n"
+                                 "lienewton_fake_dist-1.0.dist-info/METADATA,,\n"
+                                 "lienewton_fake_dist-1.0.dist-info/RECORD,,\n")  # fmt: skip
+    (site / "fake").mkdir()
+    (site / "fake" / "arm.xml").write_text(TWO_LINK_XML)
+    (tmp_path / "outside.xml").write_text(TWO_LINK_XML)
     try:
-        link.symlink_to(tmp_path / "arm.xml")
+        (site / "fake" / "link.xml").symlink_to(tmp_path / "outside.xml")
     except OSError:
-        pytest.skip("site-packages is not writable here")
-    try:
-        with pytest.raises(ProblemError, match="leaves the install folder"):
-            package_file(f"package:numpy/{link.name}", "p.toml")
-    finally:
-        link.unlink()
+        pytest.skip("this file system has no symbolic links")
+    monkeypatch.syspath_prepend(str(site))
+    inside = package_file("package:lienewton-fake-dist/fake/arm.xml", "p.toml")
+    assert inside == (site / "fake" / "arm.xml").resolve()
+    with pytest.raises(ProblemError, match="leaves the install folder"):
+        package_file("package:lienewton-fake-dist/fake/link.xml", "p.toml")
 
 
 def test_a_shipped_package_path_still_resolves():
