@@ -70,6 +70,8 @@ def read_toml(path: str | os.PathLike, kind: str) -> dict[str, Any]:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ProblemError(f"{path}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:  # a ValueError too: before the integer case below
+        raise ProblemError(f"{path}: cannot read the {kind} file: {e}") from None
     except ValueError as e:  # int(): a decimal integer of more digits than Python reads
         if "integer string conversion" not in str(e):
             raise
@@ -82,7 +84,7 @@ def read_toml(path: str | os.PathLike, kind: str) -> dict[str, Any]:
         raise ProblemError(f"{path}: TOML nested too deeply (arrays or inline tables inside "
                            f"each other, past the parser's recursion limit); expected a {kind} "
                            "file, whose values nest a few levels at most") from None  # fmt: skip
-    except (OSError, UnicodeDecodeError) as e:
+    except OSError as e:
         raise ProblemError(f"{path}: cannot read the {kind} file: {e}") from None
 
 

@@ -29,12 +29,14 @@ HARNESS_ALLOWED = {
     "multistart": set(),
     "tolerance": set(),
     "swing": set(),
-    "validation": {"output"},
+    "validation": {"output", "refine"},  # record.py: a refinement's status names
+    # a closed chain's soft ranges: swing's sampling, the verdict's relative tolerance
+    "soft_ranges": {"swing", "validation"},
     "report": {"output", "refine", "multistart", "tolerance", "swing", "validation"},
     "sweep": {"output", "refine", "multistart", "tolerance", "swing", "validation", "report"},
     "bench": {"output", "refine", "multistart", "tolerance", "swing", "validation", "report"},
     "cli": {"output", "refine", "multistart", "tolerance", "swing", "validation", "report",
-            "sweep", "bench"},
+            "sweep", "bench", "soft_ranges"},
 }
 
 

@@ -104,3 +104,45 @@ def command(name: str, help: str, *args: Arg) -> Callable[[Handler], Handler]:
         return fn
 
     return register
+
+
+def unknown_solver_error(name: str, extra: str = "") -> UsageError:
+    """The error of a solver name that is not a method: a plugin that is installed but
+    failed to load says so, with its entry point and error; any other name is unknown.
+    ``extra`` is appended to the list of valid names (e.g. ", or all")."""
+    from lienewton import solvers
+
+    valid = f"valid solvers: {', '.join(solvers.METHODS)}{extra}"
+    entry = solvers.registry.registry().entry(name)
+    if entry is not None:
+        return UsageError(f"solver {name!r} is installed but broken: it failed to load "
+                          f"({entry.target}: {entry.error}); {valid}")  # fmt: skip
+    return UsageError(f"unknown solver {name!r}; {valid}")
+
+
+def check_once(names) -> None:
+    """UsageError if ``--solvers`` names a solver twice (it would run twice, or once)."""
+    names = list(names)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise UsageError(f"--solvers: {', '.join(map(repr, twice))} given more than once; "
+                         "expected each solver once")  # fmt: skip
+
+
+def check_starts(starts: int, seed: int | None) -> int:
+    """The seed of the starts (0 when not given): UsageError unless 1 <= ``starts`` <=
+    MAX_STARTS, and ``seed`` >= 0 given only with starts > 1 (it seeds their bumps; one
+    start is the problem's guess, which it would not touch)."""
+    from lienewton.harness import multistart
+
+    if not 1 <= starts <= multistart.MAX_STARTS:
+        raise UsageError(f"--starts: got {starts}, expected an integer from 1 to "
+                         f"{multistart.MAX_STARTS}")  # fmt: skip
+    if seed is None:
+        return 0
+    if seed < 0:
+        raise UsageError(f"--seed: got {seed}, expected an integer >= 0")
+    if starts == 1:
+        raise UsageError(f"--seed {seed}: given with one start, which is the problem's own "
+                         "guess and uses no seed; expected --starts K > 1 with it")  # fmt: skip
+    return seed

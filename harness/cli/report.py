@@ -62,7 +62,14 @@ from lienewton import solvers
 from lienewton.dynamics.build import build
 from lienewton.harness import output as report
 from lienewton.harness import tolerance
-from lienewton.harness.cli.common import UsageError, arg, command
+from lienewton.harness.cli.common import (
+    UsageError,
+    arg,
+    check_once,
+    check_starts,
+    command,
+    unknown_solver_error,
+)
 from lienewton.harness.cli.options import OPTION_ARG, options_note, parse_options
 from lienewton.models import problem as problems
 from lienewton.models.errors import LieNewtonError, ProblemError
@@ -104,13 +111,8 @@ def parse_solvers(text: str) -> list[str]:
         raise UsageError(f"--solvers: no solver given; valid solvers: {', '.join(solvers.METHODS)}")
     for name in names:
         if name not in solvers.METHODS:
-            from lienewton.harness.cli.solve import unknown_solver_error
-
             raise unknown_solver_error(name, ", or all")
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise UsageError(f"--solvers: {', '.join(map(repr, twice))} given more than once; "
-                         "expected each solver once")  # fmt: skip
+    check_once(names)
     return names
 
 
@@ -388,25 +390,6 @@ def print_summary(writer, budget: float, found: dict | None = None) -> None:
         for line in plan_warnings(p):
             print(f"warning: {line}")
         print(verdict_line(p))
-
-
-def check_starts(starts: int, seed: int | None) -> int:
-    """The seed of the starts (0 when not given): UsageError unless 1 <= ``starts`` <=
-    MAX_STARTS, and ``seed`` >= 0 given only with starts > 1 (it seeds their bumps; one
-    start is the problem's guess, which it would not touch)."""
-    from lienewton.harness import multistart
-
-    if not 1 <= starts <= multistart.MAX_STARTS:
-        raise UsageError(f"--starts: got {starts}, expected an integer from 1 to "
-                         f"{multistart.MAX_STARTS}")  # fmt: skip
-    if seed is None:
-        return 0
-    if seed < 0:
-        raise UsageError(f"--seed: got {seed}, expected an integer >= 0")
-    if starts == 1:
-        raise UsageError(f"--seed {seed}: given with one start, which is the problem's own "
-                         "guess and uses no seed; expected --starts K > 1 with it")  # fmt: skip
-    return seed
 
 
 def settings_section(names: Sequence[str], budget: float, solve_time: float, note: str = "",

@@ -24,8 +24,11 @@ from lienewton.harness.cli.common import (
     NOT_CONVERGED_EXIT,
     UsageError,
     arg,
+    check_once,
+    check_starts,
     command,
     stdout_to_stderr,
+    unknown_solver_error,
 )
 from lienewton.harness.cli.options import OPTION_ARG, parse_options
 from lienewton.harness.tolerance import (  # noqa: F401 (the names stay importable from here)
@@ -99,23 +102,8 @@ def _check_solvers(names: Sequence[str]) -> list[str]:
     for name in names:
         if name not in solvers.METHODS:
             raise unknown_solver_error(name)
-    twice = sorted({n for n in names if list(names).count(n) > 1})
-    if twice:
-        raise UsageError(f"--solvers: {', '.join(map(repr, twice))} given more than once; "
-                         "expected each solver once")  # fmt: skip
+    check_once(names)
     return list(names)
-
-
-def unknown_solver_error(name: str, extra: str = "") -> UsageError:
-    """The error of a solver name that is not a method: a plugin that is installed but
-    failed to load says so, with its entry point and error; any other name is unknown.
-    ``extra`` is appended to the list of valid names (e.g. ", or all")."""
-    valid = f"valid solvers: {', '.join(solvers.METHODS)}{extra}"
-    entry = solvers.registry.registry().entry(name)
-    if entry is not None:
-        return UsageError(f"solver {name!r} is installed but broken: it failed to load "
-                          f"({entry.target}: {entry.error}); {valid}")  # fmt: skip
-    return UsageError(f"unknown solver {name!r}; {valid}")
 
 
 def _check_limits(args: argparse.Namespace) -> None:
@@ -385,8 +373,6 @@ def _refine(built: BuiltProblem, solver: str, args: argparse.Namespace, starts=N
 
 def _check_starts(args: argparse.Namespace) -> None:
     """``--starts`` and ``--seed`` as ``report`` checks them; ``args.seed`` gets its default."""
-    from lienewton.harness.cli.report import check_starts
-
     args.seed = check_starts(args.starts, args.seed)
 
 
