@@ -31,6 +31,7 @@ from lienewton.harness.cli import app as cli
 from lienewton.harness.sweep import record as sweep_record
 from lienewton.harness.sweep import run as sweeps
 from lienewton.harness.sweep import runner
+from lienewton.harness.sweep.runner import GATE_ENV
 from lienewton.models.errors import ProblemError
 from lienewton.models.problem import load_problem
 
@@ -178,12 +179,26 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _start(sweep_file: Path, out: Path, *extra: str) -> subprocess.Popen:
+def _start(sweep_file: Path, out: Path, *extra: str, gate: Path | None = None
+           ) -> subprocess.Popen:  # fmt: skip
+    """The sweep in a process group of its own; with ``gate``, each run waits for its
+    seed's file there (harness/sweep/runner.py, ``GATE_ENV``; :func:`_gate`)."""
+    env = _env() if gate is None else {**_env(), GATE_ENV: str(gate)}
     return subprocess.Popen(
         [sys.executable, "-m", "lienewton", "sweep", str(sweep_file), "--out", str(out), *extra],
-        cwd=out.parent, env=_env(), start_new_session=True, stdout=subprocess.PIPE,
+        cwd=out.parent, env=env, start_new_session=True, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint,
     )  # fmt: skip
+
+
+def _gate(tmp_path: Path, *seeds: int) -> Path:
+    """A gate folder with ``seeds`` released: the rows a test waits for are the ones it
+    let through, not the ones the machine's speed gave before the test looked."""
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    for seed in seeds:
+        (gate / f"s{seed}").touch()
+    return gate
 
 
 @pytest.fixture
@@ -475,15 +490,15 @@ def test_failed_runs_become_error_rows_and_the_sweep_goes_on(capsys, tmp_path):
 def test_resume_after_sigkill_midway_and_a_torn_last_line(slow_sweep, tmp_path):
     sweep_file, reference = slow_sweep
     out = tmp_path / "results.csv"
-    proc = _start(sweep_file, out, "--workers", "2")
-    _wait_rows(proc, out, 2)
+    proc = _start(sweep_file, out, "--workers", "2", gate=_gate(tmp_path, 0, 1))
+    _wait_rows(proc, out, 2)  # seeds 2 to 7 wait at the gate
     os.killpg(proc.pid, signal.SIGKILL)  # the parent and its pool workers
     proc.communicate()
     assert _group_gone(proc.pid)
     before = out.read_bytes()
     complete = before[: before.rfind(b"\n") + 1]
     n_before = complete.count(b"\n") - 1
-    assert 2 <= n_before < 8, "the sweep was not killed midway"
+    assert n_before == 2, "the sweep was not killed where the gate held it"
     # A torn row of a run not yet on disk, as a kill during the write leaves it.
     missing = sorted(set(untimed(reference.read_text())) - set(untimed(complete.decode())))
     torn = missing[0][: len(missing[0]) // 2].encode()
@@ -532,7 +547,8 @@ def test_resume_after_sigkill_midway_and_a_torn_last_line(slow_sweep, tmp_path):
 def test_ctrl_c_keeps_finished_rows_exits_130_with_one_line(slow_sweep, tmp_path):
     sweep_file, reference = slow_sweep
     out = tmp_path / "results.csv"
-    proc = _start(sweep_file, out, "--workers", "2")  # no --quiet: stderr is not a TTY
+    # no --quiet: stderr is not a TTY; seed 0 runs, seeds 1 to 7 wait at the gate
+    proc = _start(sweep_file, out, "--workers", "2", gate=_gate(tmp_path, 0))
     _wait_rows(proc, out, 1)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
     stdout, stderr = proc.communicate(timeout=60)
@@ -544,7 +560,7 @@ def test_ctrl_c_keeps_finished_rows_exits_130_with_one_line(slow_sweep, tmp_path
     text = out.read_text()
     assert text.endswith("\n")  # only complete rows
     n = text.count("\n") - 1
-    assert 1 <= n < 8 and f" {n} of 8 runs are in " in lines[0]
+    assert n == 1 and f" {n} of 8 runs are in " in lines[0]
     assert set(untimed(text)) <= set(untimed(reference.read_text()))
     outcome = sweeps.run_sweep(sweeps.load_sweep(sweep_file), out, resume=True, progress=False)
     assert (outcome.skipped, outcome.ran) == (n, 8 - n)

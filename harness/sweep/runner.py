@@ -101,6 +101,21 @@ def error_row(spec: RunSpec, exc: BaseException | str, wall_time: float | None =
     return row
 
 
+# The environment variable of a gate: with GATE_ENV=DIR, the run of seed s waits until the
+# file DIR/s<s> exists before it starts.  It lets a test stop a sweep at a row it chooses
+# (tests/test_sweep.py, tests/reliability/test_sweep_faults.py: killed midway, resumed)
+# without racing the sweep's own speed; unset, as it is for every user, nothing waits.
+GATE_ENV = "LIENEWTON_SWEEP_GATE"
+GATE_POLL = 0.01  # s between looks at the gate
+
+
+def _wait_at_gate(gate: str, seed: int) -> None:
+    """Block until ``gate``/s<seed> exists (:data:`GATE_ENV`)."""
+    path = os.path.join(gate, f"s{seed}")
+    while not os.path.exists(path):
+        time.sleep(GATE_POLL)
+
+
 def _pin_threads() -> None:
     # Effective for every library imported after this call (numba, if not yet loaded);
     # the pools also set these before their workers start, which covers numpy's BLAS.
@@ -117,6 +132,9 @@ def execute(spec: RunSpec, pin_threads: bool = True) -> dict[str, Any]:
     """
     if pin_threads:
         _pin_threads()
+    gate = os.environ.get(GATE_ENV)
+    if gate:
+        _wait_at_gate(gate, spec.seed)
     start = time.perf_counter()
     try:
         problem = spec.problem.replace(

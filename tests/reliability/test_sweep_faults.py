@@ -25,6 +25,7 @@ from distributed import Client, LocalCluster
 from procs import pool_workers
 
 from lienewton.harness.sweep import run as sweeps
+from lienewton.harness.sweep.runner import GATE_ENV
 
 # long reliability tests: workers and sweeps killed and resumed (docs/layout.md, Tests)
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
@@ -54,6 +55,13 @@ def untimed(path: Path) -> dict[str, str]:
 
 def rows(path: Path) -> int:
     return path.read_bytes().count(b"\n") - 1 if path.exists() else 0
+
+
+def release(gate: Path, *seeds: int) -> None:
+    """Let the runs of ``seeds`` start (harness/sweep/runner.py, ``GATE_ENV``): the rows
+    the test waits for are the ones it released, whatever the machine's speed."""
+    for seed in seeds:
+        (gate / f"s{seed}").touch()
 
 
 def wait_for(condition, what: str, timeout: float = TIMEOUT, proc=None) -> None:
@@ -105,23 +113,26 @@ def test_killing_a_pool_worker_then_the_sweep_then_resume_gives_every_row_once(s
     cmd = [sys.executable, "-m", "lienewton", "sweep", str(sweep_file), "--out", str(out),
            "--workers", "2", "--quiet"]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    release(gate, 0)
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env={**env, GATE_ENV: str(gate)},
+                            start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
-        # Once a row is on disk 5 runs are pending, so both workers hold a run.
+        # Seed 0's row on disk; seeds 1 and 2 wait at the gate, one in each worker.
         wait_for(lambda: rows(out) >= 1, "the first row", proc=proc)
         first = pool_workers(proc.pid)
         assert len(first) == 2, [w.cmdline() for w in first]
         victim = first[0]
         victim.kill()  # SIGKILL, as the OOM killer would
         victim.wait(TIMEOUT)
-        n_kill = rows(out)
+        assert rows(out) == 1
         # The pool breaks; the runs it held are retried (alone) in new pools and the
-        # sweep goes on: more rows, from workers other than the first two.
-        wait_for(lambda: rows(out) >= n_kill + 2, "rows after the worker was killed", proc=proc)
+        # sweep goes on: the two released rows, from workers other than the first two.
+        release(gate, 1, 2)
+        wait_for(lambda: rows(out) >= 3, "rows after the worker was killed", proc=proc)
         assert not {w.pid for w in pool_workers(proc.pid)} & {w.pid for w in first}
-        if rows(out) >= 6:
-            pytest.fail("the sweep finished before it could be killed; make runs longer")
         os.killpg(proc.pid, signal.SIGKILL)  # now the whole sweep, parent and workers
         proc.communicate(timeout=TIMEOUT)
         assert _group_gone(proc.pid)
@@ -130,7 +141,7 @@ def test_killing_a_pool_worker_then_the_sweep_then_resume_gives_every_row_once(s
             os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()
     n_before = rows(out)
-    assert 2 < n_before < 6
+    assert n_before == 3  # seeds 3 to 5 never passed the gate
     done = subprocess.run([*cmd, "--resume"], cwd=tmp_path, env=env, capture_output=True,
                           text=True, timeout=TIMEOUT)  # fmt: skip
     assert done.returncode == 0, done.stderr
@@ -145,14 +156,22 @@ def test_killing_a_pool_worker_then_the_sweep_then_resume_gives_every_row_once(s
 
 
 @pytest.fixture(scope="module")
-def cluster():
+def cluster(tmp_path_factory):
+    """(cluster, gate): its worker processes start with the gate in their environment
+    (harness/sweep/runner.py, ``GATE_ENV``; a nanny's restart keeps it), this process
+    without it."""
+    gate = tmp_path_factory.mktemp("gate")
     # Three deaths of a task's worker before the scheduler gives up on it (KilledWorker):
     # one kill below is retried, and the run must come back exact.
-    with dask.config.set({"distributed.scheduler.allowed-failures": 3}):
-        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                               dashboard_address=None, host="127.0.0.1")  # fmt: skip
+    os.environ[GATE_ENV] = str(gate)
+    try:
+        with dask.config.set({"distributed.scheduler.allowed-failures": 3}):
+            cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, host="127.0.0.1")  # fmt: skip
+    finally:
+        del os.environ[GATE_ENV]
     with cluster:
-        yield cluster
+        yield cluster, gate
 
 
 def _gone(pid: int) -> bool:
@@ -165,6 +184,8 @@ def _gone(pid: int) -> bool:
 
 def test_killing_a_dask_worker_mid_run_retries_the_run(slow, cluster, tmp_path):
     sweep_file, reference = slow
+    cluster, gate = cluster
+    release(gate, 0)  # seed 0 runs; the rest wait at the gate, one in each worker
     out = tmp_path / "dask.csv"
     sweep = sweeps.load_sweep(sweep_file)
     outcome: list = []
@@ -191,6 +212,7 @@ def test_killing_a_dask_worker_mid_run_retries_the_run(slow, cluster, tmp_path):
         victim = busy()[0]
         os.kill(pids[victim], signal.SIGKILL)
         wait_for(lambda: _gone(pids[victim]), "the killed worker to go")
+        release(gate, *range(6))  # the killed run is rescheduled; let every run finish
         runner.join(TIMEOUT)
     assert not runner.is_alive(), "the sweep did not finish after the worker was killed"
     assert not failure, failure
