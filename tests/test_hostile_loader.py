@@ -505,3 +505,20 @@ def test_solve_prints_the_notes_and_records_them_and_validate_takes_the_record(t
     saved.write_text(json.dumps(record))
     code, _, err = main("validate", str(saved))
     assert code == 2 and "key 'notes'" in err and "a list of strings" in err
+
+
+def test_report_says_the_notes_solve_prints(tmp_path):
+    """``report`` on the redundant split: its stdout and summary.md carry the same note as
+    ``solve`` (and the run's infeasible status), not a silent failure."""
+    import contextlib
+    import io
+
+    from lienewton.harness.cli import app as cli
+
+    path, out = _twoact(tmp_path), tmp_path / "report"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
+        cli.main(["report", str(path), "--solvers", "newton", "--starts", "1", "--budget",
+                  "1e6", "--out", str(out)])  # fmt: skip
+    assert f"note: {SPLIT_NOTE}" in buf.getvalue().splitlines()
+    assert f"- **Note:** {SPLIT_NOTE}" in (out / "summary.md").read_text()

@@ -16,7 +16,9 @@ of ``summary.md``.  When a solver's starts reach more than one distinct minimum,
 shown solution swings a joint beyond its start–end interval by more than 90° (0.1 m on a
 slide), stdout and ``summary.md`` say so, naming the joint, the excursion and the time
 (:mod:`lienewton.harness.swing`, the same lines as ``solve``), and so they do when it
-leaves a closed chain's soft range (:mod:`lienewton.harness.soft_ranges`).
+leaves a closed chain's soft range (:mod:`lienewton.harness.soft_ranges`), and both carry
+the build's notes on it (``note: ...``: what a mode leaves out, why ``infeasible`` may
+concern the fixed split of redundant actuators).
 
 Stopping test: per problem, by :func:`lienewton.harness.tolerance.default_tolerance` (the
 rule of ``solve``): the paper's absolute ‖pg‖ ≤ 1e-2 for the bundled paper problems, the
@@ -216,6 +218,7 @@ def solve_problem(
     p.notes.extend(unable + ([""] if unable else []))
     best = p.shown()
     swung = [] if best is None else [f"- **Warning:** {line}" for line in plan_warnings(p)]
+    swung += [f"- **Note:** {line}" for line in plan_notes(p)]
     p.notes.extend(swung + ([""] if swung else []))
     if best is None or not best[3]:
         p.validation_note = "no run converged; the best point shown is not validated"
@@ -239,6 +242,16 @@ def plan_warnings(p) -> list[str]:
         return []
     return ([s.line() for s in swing.swings(p.built, shown[2])]
             + [e.line() for e in soft_ranges.left(p.built, shown[2])])  # fmt: skip
+
+
+def plan_notes(p) -> list[str]:
+    """The build's notes on the shown run, as ``solve`` prints them
+    (:meth:`lienewton.dynamics.build.BuiltProblem.notes_after`: what the problem's modes
+    leave out, and why an ``infeasible`` end may not mean that no plan exists)."""
+    shown = p.shown()
+    if shown is None or p.built is None:
+        return []
+    return list(p.built.notes_after(shown[1]))
 
 
 def starts_markdown(found) -> list[str]:
@@ -389,6 +402,8 @@ def print_summary(writer, budget: float, found: dict | None = None) -> None:
             print(line)
         for line in plan_warnings(p):
             print(f"warning: {line}")
+        for line in plan_notes(p):
+            print(f"note: {line}")
         print(verdict_line(p))
 
 
