@@ -348,9 +348,8 @@ def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     stage, cost, coupled = _stage_and_cost(problem, model, loop, coupled, A,
                                            (w, lim_lo, lim_hi), tau_ext, (q0, qf), threads,
                                            where, act)  # fmt: skip
-    notes: dict[str, list[str]] = {"notes": [], "infeasible_notes": []}
-    spec = _constraints(problem, model, loop, coupled, stage, A, (act_names, alias), spline,
-                        where, act, notes)  # fmt: skip
+    spec, split = _constraints(problem, model, loop, coupled, stage, A, (act_names, alias),
+                               spline, where, act)  # fmt: skip
     obj = _objective(problem, stage, spline, quad, (q0, qf), cost, (lo, hi), x0, names,
                      (free_end, spec), where)  # fmt: skip
     _check_determined(problem, obj, act, where)
@@ -362,7 +361,8 @@ def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     _check_constraints(obj, where)
     return BuiltProblem(obj, model, problem, loop, coupled, tuple(act_names),
                         {c.name: c.a0 for c in holds}, act,
-                        **{k: tuple(v) for k, v in notes.items()})  # fmt: skip
+                        notes=tuple(_soft_notes(problem, model, loop, coupled)),
+                        infeasible_notes=() if split is None else (split,))  # fmt: skip
 
 
 def _load_model(problem: Problem, where: str) -> Model:
@@ -1166,9 +1166,10 @@ def _objective(problem: Problem, stage, spline, quad, poses, cost, bounds, x0, n
 
 
 def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuation, spline,
-                 where: str, act: Actuation | None = None,
-                 notes: dict[str, list[str]] | None = None):  # fmt: skip
-    """The hard constraints (a ConstraintSpec), or None when there are none.
+                 where: str, act: Actuation | None = None):  # fmt: skip
+    """(the hard constraints, a ConstraintSpec or None when there are none; the line
+    :attr:`BuiltProblem.infeasible_notes` gets for hard limits on a redundant split,
+    :func:`_split_note`, or None).
 
     Rows at the cost's nodes (:mod:`lienewton.dynamics.limits`): the MJCF's ctrl and force
     limits (``[limits] actuators = "hard"``), ``[limits.force]``, the MJCF ranges of the
@@ -1176,10 +1177,6 @@ def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuat
     ``[limits.velocity]``; the passive rows of an under-actuated tree at their own
     collocation points (:func:`_passive_rows`); and the targets (:func:`_targets`).  Every
     inequality is tightened by ``[limits] margin``.
-
-    ``notes`` ({"notes": [...], "infeasible_notes": [...]}, :class:`BuiltProblem`) gets a
-    line for the model's limits that ``joints = "soft"`` leaves out (:func:`_soft_notes`)
-    and one for hard limits on a redundant split (:func:`_split_note`).
     """
     from lienewton.dynamics import limits
     from lienewton.dynamics.constraints import ConstraintSpec
@@ -1188,7 +1185,6 @@ def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuat
     names, alias = actuation
     layout = stage_outputs(stage).layout
     margin = problem.limits_margin
-    notes = {"notes": [], "infeasible_notes": []} if notes is None else notes
     rows = []
     if problem.limits_actuators == "hard" and model.actuators:
         rows.append(limits.actuator_rows(model, layout, names, margin, where))
@@ -1196,9 +1192,6 @@ def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuat
         rows.append(limits.user_force_rows(model, layout, names, alias, A,
                                            problem.force_limits, margin, where))  # fmt: skip
     split = _split_note(model, loop, coupled, A, names, rows)
-    if split is not None:
-        notes["infeasible_notes"].append(split)
-    notes["notes"].extend(_soft_notes(problem, model, loop, coupled))
     if problem.limits_joints == "hard":
         rows.append(limits.joint_range_rows(model, layout,
                                             _dependent_ranges(problem, model, loop, coupled,
@@ -1217,7 +1210,7 @@ def _constraints(problem: Problem, model: Model, loop, coupled, stage, A, actuat
         rows.append(_passive_rows(problem, act, layout, coupled, spline, where))
     targets = _targets(problem, model, spline, where)
     spec = ConstraintSpec(tuple(rows), targets)
-    return None if spec.empty else spec
+    return (None if spec.empty else spec), split
 
 
 # |projection| of a row's force coefficients onto the split's freedom, relative to the

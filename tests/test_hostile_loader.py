@@ -23,12 +23,12 @@ from __future__ import annotations
 import math
 import shutil
 import sys
-import warnings
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
+from refusals import refused as _refused
 
 from lienewton import solvers
 from lienewton.dynamics import build as build_module
@@ -41,20 +41,6 @@ from lienewton.solvers.result import Status
 
 MODELS = bundled_path("two_link").parent
 REPO = MODELS.parent
-
-
-def _refused(exc_type, call, *needles: str) -> str:
-    """The one-line message of ``call()``'s ``exc_type``, containing every needle; numpy
-    warnings are errors meanwhile."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with pytest.raises(exc_type) as info:
-            call()
-    text = str(info.value)
-    assert "\n" not in text, text
-    for needle in needles:
-        assert needle in text, (needle, text)
-    return text
 
 
 def _two_link(tmp_path: Path, body: str, xml: str | None = None, name: str = "p.toml") -> Path:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from refusals import refused as _refused
 
 from lienewton.dynamics.build import build
 from lienewton.models import bundled_path, load_mjcf
@@ -48,20 +49,6 @@ def _copy(tmp_path: Path, name: str, extra: str = "", edit=None) -> Path:
     path = tmp_path / f"{name}.toml"
     path.write_text(text + "\n" + extra)
     return path
-
-
-def _refused(exc_type, call, *needles: str) -> str:
-    """The one-line message of ``call()``'s ``exc_type``, which must contain every needle;
-    numpy warnings are errors meanwhile (a warning before the refusal is a failure)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        with pytest.raises(exc_type) as info:
-            call()
-    text = str(info.value)
-    assert "\n" not in text, text
-    for needle in needles:
-        assert needle in text, (needle, text)
-    return text
 
 
 # 1. URDF <limit velocity>
