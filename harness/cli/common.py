@@ -146,3 +146,14 @@ def check_starts(starts: int, seed: int | None) -> int:
         raise UsageError(f"--seed {seed}: given with one start, which is the problem's own "
                          "guess and uses no seed; expected --starts K > 1 with it")  # fmt: skip
     return seed
+
+
+def plan_warnings(built, x) -> list[str]:
+    """The warnings on a plan ``x`` of ``built`` that ``solve`` and ``report`` print, one
+    line each: its joints that swing beyond their start–end interval by more than the
+    threshold (:func:`lienewton.harness.swing.swings`), then a closed chain's soft ranges
+    it leaves beyond the tolerance (:func:`lienewton.harness.soft_ranges.left`)."""
+    from lienewton.harness import soft_ranges, swing
+
+    return ([s.line() for s in swing.swings(built, x)]
+            + [e.line() for e in soft_ranges.left(built, x)])  # fmt: skip

@@ -70,6 +70,7 @@ from lienewton.harness.cli.common import (
     check_once,
     check_starts,
     command,
+    plan_warnings,
     unknown_solver_error,
 )
 from lienewton.harness.cli.options import OPTION_ARG, options_note, parse_options
@@ -217,7 +218,7 @@ def solve_problem(
     p.notes.extend(starts_markdown((found or {}).get(name, {})))
     p.notes.extend(unable + ([""] if unable else []))
     best = p.shown()
-    swung = [] if best is None else [f"- **Warning:** {line}" for line in plan_warnings(p)]
+    swung = [] if best is None else [f"- **Warning:** {line}" for line in shown_warnings(p)]
     swung += [f"- **Note:** {line}" for line in plan_notes(p)]
     p.notes.extend(swung + ([""] if swung else []))
     if best is None or not best[3]:
@@ -230,18 +231,12 @@ def solve_problem(
     return not failures
 
 
-def plan_warnings(p) -> list[str]:
-    """The shown solution's warnings, as ``solve`` prints them: its joints that swing
-    beyond their start–end interval by more than the threshold
-    (:func:`lienewton.harness.swing.swings`), then a closed chain's soft ranges it leaves
-    beyond the tolerance (:func:`lienewton.harness.soft_ranges.left`)."""
-    from lienewton.harness import soft_ranges, swing
-
+def shown_warnings(p) -> list[str]:
+    """The shown solution's warnings, as ``solve`` prints them (:func:`plan_warnings`)."""
     shown = p.shown()
     if shown is None or not p.solved:
         return []
-    return ([s.line() for s in swing.swings(p.built, shown[2])]
-            + [e.line() for e in soft_ranges.left(p.built, shown[2])])  # fmt: skip
+    return plan_warnings(p.built, shown[2])
 
 
 def plan_notes(p) -> list[str]:
@@ -400,7 +395,7 @@ def print_summary(writer, budget: float, found: dict | None = None) -> None:
             print(f"{n}: error: {msg}")
         for line in starts_lines((found or {}).get(p.name, {})):
             print(line)
-        for line in plan_warnings(p):
+        for line in shown_warnings(p):
             print(f"warning: {line}")
         for line in plan_notes(p):
             print(f"note: {line}")

@@ -27,6 +27,7 @@ from lienewton.harness.cli.common import (
     check_once,
     check_starts,
     command,
+    plan_warnings,
     stdout_to_stderr,
     unknown_solver_error,
 )
@@ -244,8 +245,8 @@ def _solve(args: argparse.Namespace) -> int:
         for line in between_nodes_lines(built, result.x):
             if line.startswith("warning: "):
                 print(line, file=out)
-    print_swings(built, result.x, out)
-    print_soft_ranges(built, result.x, out)
+    for line in plan_warnings(built, result.x):  # report prints the same lines
+        print(f"warning: {line}", file=out)
     for line in range_lines(built, result.x):
         print(line, file=out)
     for line in built.notes_after(result):  # what the problem left out, or why infeasible
@@ -255,26 +256,6 @@ def _solve(args: argparse.Namespace) -> int:
             print(f"ignored: {line}", file=out)
     ok = result.success if refined is None else refined.converged
     return 0 if ok else NOT_CONVERGED_EXIT
-
-
-def print_swings(built: BuiltProblem, x, out) -> None:
-    """A ``warning: swing: ...`` line on ``out`` for each joint of the plan ``x`` that goes
-    beyond its start–end interval by more than the threshold
-    (:func:`lienewton.harness.swing.swings`; ``report`` prints the same lines)."""
-    from lienewton.harness import swing
-
-    for s in swing.swings(built, x):
-        print(f"warning: {s.line()}", file=out)
-
-
-def print_soft_ranges(built: BuiltProblem, x, out) -> None:
-    """A ``warning: soft range: ...`` line on ``out`` for each soft range of a closed
-    chain's dependent joint that the plan ``x`` leaves beyond the tolerance
-    (:func:`lienewton.harness.soft_ranges.left`; ``report`` prints the same lines)."""
-    from lienewton.harness import soft_ranges
-
-    for e in soft_ranges.left(built, x):
-        print(f"warning: {e.line()}", file=out)
 
 
 def _tolerance_text(name: str, relative: float) -> tuple[bool, str]:
