@@ -21,7 +21,6 @@ is given, else once the step is chosen, before any replay)."""
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import sys
@@ -30,7 +29,14 @@ from pathlib import Path
 from lienewton import solvers
 from lienewton.dynamics.build import build
 from lienewton.harness import output
-from lienewton.harness.cli.common import NOT_CONVERGED_EXIT, PROG, UsageError, arg, command
+from lienewton.harness.cli.common import (
+    NOT_CONVERGED_EXIT,
+    PROG,
+    UsageError,
+    arg,
+    command,
+    stdout_to_stderr,
+)
 from lienewton.harness.tolerance import default_tolerance
 from lienewton.harness.validation import bounds  # light: math only (mujoco stays lazy)
 from lienewton.models import problem as problems
@@ -120,8 +126,9 @@ def _validate(args: argparse.Namespace) -> int:
         validation.check_thresholds(thresholds)
     except LieNewtonError as e:
         raise UsageError(f"--threshold: {e}") from None
-    # In JSON mode stdout carries the one object only: the solve's line goes to stderr.
-    quiet = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
+    # In JSON mode stdout carries the one object only: the solve's line goes to stderr,
+    # and so does what a C library writes (common.stdout_to_stderr, as solve --json).
+    quiet = stdout_to_stderr(args.json)
     unconverged = None  # why a record's plan is not an optimum
     with quiet:
         target = Path(args.target)
