@@ -277,6 +277,16 @@ class Problem:
         """A copy with some fields changed (e.g. ``control_points``, ``degree``)."""
         return dataclasses.replace(self, **changes)
 
+    def with_degree(self, degree: int) -> Problem:
+        """A copy at spline degree ``degree``: a file that gives ``[spline] spans`` keeps
+        its spans (its control points derived again, as at parse time; None for the builder
+        to derive when the continuity is the model's default or does not fit the degree),
+        any other keeps its control points (``solve --degree``, a sweep's degree axis)."""
+        if self.spans is None:
+            return self.replace(degree=degree)
+        return self.replace(degree=degree, control_points=_span_control_points(
+            self.spans, degree, self.continuity))  # fmt: skip
+
     @property
     def model_file(self) -> str | None:
         """The model's file, or None for an in-memory model (``mjb``)."""
@@ -674,6 +684,15 @@ def _check_tightened(where: str, key: str, lo: float, hi: float, margin: float) 
         )
 
 
+def _span_control_points(spans: int, degree: int, continuity: int | None) -> int | None:
+    """m = (S − 1)(degree − c) + degree + 1 of S spans at a stated continuity c in
+    [1, degree) (``dynamics.bspline.control_points_for``), else None: the builder derives m
+    from the default continuity, or refuses the stated one by its key."""
+    if continuity is None or not 1 <= continuity < degree:
+        return None
+    return (spans - 1) * (degree - continuity) + degree + 1
+
+
 def _targets(o: _Origin, raw: Any, t_f: float) -> tuple[TargetSpec, ...]:
     """The ``[[target]]`` tables, each checked (module docstring); ``TargetSpec.key`` is
     ``target[i]`` from either origin (the builder's messages use the file's keys)."""
@@ -794,9 +813,8 @@ def _create(o: _Origin, *, model, start, end, t_f, control_points, spans, degree
                   if continuity is not None else None)  # fmt: skip
     if control_points is not None:
         control_points = num("spline.control_points", control_points, **count)
-    elif continuity is not None and 1 <= continuity < degree:  # m of S spans (dynamics.bspline)
-        control_points = (spans - 1) * (degree - continuity) + degree + 1
-    # else the continuity's default depends on the model's actuators: build decides
+    else:  # None when the continuity's default depends on the model's actuators: build decides
+        control_points = _span_control_points(spans, degree, continuity)
     held = jt("hold", hold)
     if held and mjb is not None:
         raise ProblemError(

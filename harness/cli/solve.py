@@ -67,34 +67,31 @@ def _load(args: argparse.Namespace):
     ``args.criterion`` and ``args.tol`` to the problem's defaults where not given."""
     problem = problems.load_problem(args.problem)
     args.criterion, args.tol = default_tolerance(problem, args.criterion, args.tol)
-    changes, flags = spline_overrides(problem, args.control_points, args.degree)
+    problem, flags = spline_overrides(problem, args.control_points, args.degree)
     # build warms up the kernels the solve calls (warmup.kernels_for_structure): before any
     # solver's clock
     try:
-        return build(problem.replace(**changes) if changes else problem)
+        return build(problem)
     except ProblemError as e:
         if flags and "key 'spline." in str(e):  # the file's key, as the flags changed it
             raise ProblemError(f"{e} (with {flags} from the command line)") from None
         raise
 
 
-def spline_overrides(problem, control_points: int | None, degree: int | None
-                     ) -> tuple[dict, str]:  # fmt: skip
-    """(``Problem.replace`` changes, the flags as given) of ``--control-points`` and
-    ``--degree``.  A file that gives ``[spline] spans`` keeps its spans under a new degree:
-    its control points are derived again (m = (S − 1)(degree − continuity) + degree + 1,
-    by the builder), not kept from the file's degree, which would change S."""
-    changes: dict = {}
+def spline_overrides(problem: problems.Problem, control_points: int | None,
+                     degree: int | None) -> tuple[problems.Problem, str]:  # fmt: skip
+    """(the problem with ``--degree`` and ``--control-points``, the flags as given).  A file
+    that gives ``[spline] spans`` keeps its spans under a new degree
+    (:meth:`~lienewton.models.problem.Problem.with_degree`), not its control points, which
+    would change S; ``--control-points`` then sets m."""
     flags = []
-    if control_points is not None:
-        changes["control_points"] = control_points
-        flags.append(f"--control-points {control_points}")
     if degree is not None:
-        changes["degree"] = degree
+        problem = problem.with_degree(degree)
         flags.append(f"--degree {degree}")
-        if control_points is None and problem.spans is not None:
-            changes["control_points"] = None
-    return changes, " ".join(flags)
+    if control_points is not None:
+        problem = problem.replace(control_points=control_points)
+        flags.insert(0, f"--control-points {control_points}")
+    return problem, " ".join(flags)
 
 
 def _check_solvers(names: Sequence[str]) -> list[str]:

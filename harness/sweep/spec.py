@@ -196,7 +196,7 @@ class Sweep:
                 self.seeds,
             )
             for m, k, q, seed in itertools.product(*axes):
-                m = _problem_control_points(p, k) if m is None else m
+                m = p.with_degree(k).control_points if m is None else m
                 out.append(
                     RunSpec(
                         run_id(p.name, solver, m, k, q, seed, self.starts),
@@ -216,20 +216,6 @@ class Sweep:
                     )
                 )
         return out
-
-
-def _problem_control_points(p, degree: int) -> int | None:
-    """A problem's own control points at ``degree``: a file that gives ``[spline] spans``
-    keeps its spans under the degree axis (m = (S − 1)(degree − c) + degree + 1 with its
-    continuity c; None, for the builder to derive, when the file leaves c to the model), as
-    ``solve --degree`` does; else its ``control_points``."""
-    if p.spans is None or degree == p.degree:
-        return p.control_points
-    if p.continuity is None or not 1 <= p.continuity < degree:
-        return None  # the builder derives m, or refuses the continuity by its key
-    from lienewton.dynamics.bspline import control_points_for
-
-    return control_points_for(p.spans, degree, p.continuity)
 
 
 def run_id(
