@@ -392,18 +392,20 @@ def test_the_recording_is_copied_into_place_at_each_checkpoint(grid_file, tmp_pa
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "iterations.csv",
         "results.csv",
+        "settings.json",
         "sweep.rrd",
     ]  # no temporary file left, no report
 
 
-def test_no_record_and_no_report_leave_only_the_csvs(capsys, tmp_path):
+def test_no_record_and_no_report_leave_only_the_csvs_and_the_settings(capsys, tmp_path):
     sweep_file = tmp_path / "tiny.toml"
     sweep_file.write_text('problems = ["two_link"]\nsolvers = ["newton"]\n'
                           "control_points = [7]\nmax_iter = 3\n")  # fmt: skip
     out = tmp_path / "out" / "results.csv"
     code, stdout, _ = sweep_cli(capsys, sweep_file, "--out", out, "--no-record", "--no-report")
     assert code == 0 and "recording:" not in stdout and "summary" not in stdout
-    assert sorted(p.name for p in out.parent.iterdir()) == ["iterations.csv", "results.csv"]
+    assert sorted(p.name for p in out.parent.iterdir()) == [
+        "iterations.csv", "results.csv", "settings.json"]  # fmt: skip
 
 
 @pytest.mark.slow

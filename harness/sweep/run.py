@@ -33,10 +33,10 @@ Resuming: with ``resume`` the run ids already in the CSV are skipped, error rows
 included (delete a row to have it run again); a torn last line left by a kill is cut
 off first, and the iterations of runs without a row are dropped (they run again).  The
 CSV must be this sweep's: a row whose run id is not a run of this grid refuses the
-resume before anything is changed (the run id is the sweep's identity in the CSV: the
-settings outside it, ``tol``, ``criterion``, ``max_iter``, ``max_time``,
-``perturbation`` and ``[options]``, are not recorded, so a sweep file edited in those
-keys between a run and its resume is not detected: give such a sweep another output).
+resume before anything is changed, and so does a finished run whose settings outside
+its id (``tol``, ``criterion``, ``max_iter``, ``max_time``, ``perturbation``,
+``[options]``, the problem's definition and model file) differ from those the sweep
+recorded in ``settings.json`` when it ran (:mod:`lienewton.harness.sweep.settings`).
 Without ``resume`` an existing CSV is an error unless ``force`` starts it anew.  Ctrl-C
 stops the workers and raises :class:`SweepInterrupted`; every finished row is already
 on disk, and the recording is brought up to date first.
@@ -57,6 +57,7 @@ from pathlib import Path
 from typing import Any
 
 from lienewton import solvers  # noqa: F401  (``lienewton.harness.sweep.run.solvers`` is the registry module, for callers)
+from lienewton.harness.sweep import settings
 from lienewton.harness.sweep.lock import OutputLocked, output_lock  # noqa: F401
 from lienewton.harness.sweep.record import SweepRecorder, entity, write_recording  # noqa: F401
 from lienewton.harness.sweep.runner import (  # noqa: F401  (re-exported)
@@ -305,12 +306,28 @@ def _run_locked(sweep: Sweep, path: Path, *, workers: int, scheduler: str | None
     files = companions(path)
     runs = sweep.runs()
     ids = {s.run_id for s in runs}
-    results = ResultsFile(path, resume=resume, force=force, runs=ids, source=sweep.source)
+    checked: list[bool] = []
+
+    def check(done: set[str]) -> None:  # before the resume changes anything on disk
+        checked.append(settings.check(files["settings"], runs, done, sweep.source))
+
+    results = ResultsFile(path, resume=resume, force=force, runs=ids, source=sweep.source,
+                          check=check)  # fmt: skip
     try:
         iterations = IterationsFile(files["iterations"], resume=resume, keep=set(results.done))
     except BaseException:
         results.close()
         raise
+    try:
+        settings.write(files["settings"], runs)  # before the first run
+    except BaseException:
+        results.close()
+        iterations.close()
+        raise
+    if results.done and checked == [False] and log is not None:
+        log(f"note: {files['settings'].name} was missing beside {path} (a sweep from before "
+            f"it was written): the settings of its {len(results.done)} finished runs were "
+            "not checked against the sweep file")
     done_before = results.done & ids
     todo = [s for s in runs if s.run_id not in results.done]
     # No more pool workers than runs to do (the pool would start no more processes

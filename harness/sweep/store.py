@@ -46,7 +46,7 @@ import io
 import math
 import os
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -108,8 +108,8 @@ def companions(results: str | os.PathLike) -> dict[str, Path]:
     """The files a sweep writes beside its results CSV, by role.
 
     Roles: ``iterations``, ``recording``, ``summary``, ``profile_time``,
-    ``profile_evaluations``,
-    ``data_profile``, ``median_J``.
+    ``profile_evaluations``, ``data_profile``, ``median_J``, and ``settings`` (what each
+    run ran with, :mod:`lienewton.harness.sweep.settings`).
     """
     path = Path(results)
     prefix = "" if path.name == RESULTS_NAME else f"{path.stem}."
@@ -121,6 +121,7 @@ def companions(results: str | os.PathLike) -> dict[str, Path]:
         "profile_evaluations": "profile_evaluations.png",
         "data_profile": "data_profile.png",
         "median_J": "median_J.png",
+        "settings": "settings.json",
     }
     return {role: path.with_name(prefix + name) for role, name in names.items()}
 
@@ -191,10 +192,14 @@ class ResultsFile:
             The CSV has no column naming its sweep; a run id names its grid point
             (problem, solver, spline, quadrature, seed, starts), so a row of another grid
             is another sweep's.  None (a caller that knows the file) checks nothing.
+        check: on ``resume``, called with the run ids in the CSV after that test and
+            before anything changes; it raises to refuse the resume (the sweep's settings
+            record, :mod:`lienewton.harness.sweep.settings`).
     """
 
     def __init__(self, path: Path, *, resume: bool, force: bool,
-                 runs: set[str] | None = None, source: str = "") -> None:  # fmt: skip
+                 runs: set[str] | None = None, source: str = "",
+                 check: Callable[[set[str]], None] | None = None) -> None:  # fmt: skip
         self.path = path
         self.discarded = 0  # bytes of a torn last line dropped on resume
         self.done: set[str] = set()
@@ -219,6 +224,8 @@ class ResultsFile:
                     f"{source or 'resuming'}; expected the results CSV of this sweep"
                     f"{RESUME_HINT}"
                 )
+            if check is not None:
+                check(self.done)
             if keep < len(data):
                 with open(path, "r+b") as fh:
                     fh.truncate(keep)
