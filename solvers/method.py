@@ -184,6 +184,17 @@ def make_method(
         raise SolverError(f"method {name!r}: option(s) {unchecked} have no value rule")
     checks = {k: checks[k] for k in accepted}
 
+    def check(options: Mapping[str, Any]) -> None:  # MethodSpec.check_options
+        unknown = set(options) - set(accepted)
+        if unknown:
+            raise SolverError(
+                f"unknown option(s) {', '.join(sorted(unknown))} for method {name!r}; "
+                f"valid: {valid}"
+            )
+        # The augmented Lagrangian's options too, constrained problem or not: one set of
+        # options for a sweep is refused the same everywhere, not ignored where unused.
+        check_options(name, checks, {**accepted, **options}, given=dict(options))
+
     def fn(
         problem: Objective,
         x0: np.ndarray | None = None,
@@ -196,15 +207,7 @@ def make_method(
         output: TextIO | None = None,
         **options: Any,
     ) -> Result:
-        unknown = set(options) - set(accepted)
-        if unknown:
-            raise SolverError(
-                f"unknown option(s) {', '.join(sorted(unknown))} for method {name!r}; "
-                f"valid: {valid}"
-            )
-        # The augmented Lagrangian's options too, constrained problem or not: one set of
-        # options for a sweep is refused the same everywhere, not ignored where unused.
-        check_options(name, checks, {**accepted, **options}, given=options)
+        check(options)
         loop_kw = {k: v for k, v in options.items() if k in own}
         prep_kw = {k: v for k, v in options.items() if k in prep}
         iters = PER_PARAMETER * int(problem.n) if max_iter is None else max_iter
@@ -257,5 +260,5 @@ def make_method(
     fn.__module__ = module
     fn.__doc__ = doc.rstrip() + "\n" + COMMON_DOC + (AL_DOC if constrained else "")
     fn.__signature__ = _signature(max_iter, accepted)  # type: ignore[attr-defined]
-    spec = MethodSpec(name, fn, "", frozenset(accepted), supports, frozenset(needs))
+    spec = MethodSpec(name, fn, "", frozenset(accepted), supports, frozenset(needs), check)
     return spec

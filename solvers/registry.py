@@ -114,6 +114,11 @@ class MethodSpec:
             takes ``**options``: every option is then passed through unchecked.
         supports: Capabilities, a subset of :data:`SUPPORTS`.
         needs: What it calls on the objective, a subset of :data:`NEEDS`.
+        check_options: ``check_options(options)`` checks option values (name -> value,
+            as ``fn`` would get them) with no problem at hand, and raises
+            :class:`SolverError` naming the option and what was expected, exactly as
+            ``fn`` would; a sweep calls it when its file is read, so a bad value is
+            refused before any run.  None: values are checked only when ``fn`` runs.
     """
 
     name: str
@@ -122,11 +127,14 @@ class MethodSpec:
     options: frozenset[str] | None = frozenset()
     supports: frozenset[str] = CALLABLE_SUPPORTS
     needs: frozenset[str] = CALLABLE_NEEDS
+    check_options: Callable[[Mapping[str, Any]], None] | None = None
 
     def __post_init__(self) -> None:
         # Normalise iterables to frozensets at construction (the dataclass is frozen).
         if not callable(self.fn):
             raise SolverError(f"MethodSpec {self.name!r}: fn is not callable")
+        if self.check_options is not None and not callable(self.check_options):
+            raise SolverError(f"MethodSpec {self.name!r}: check_options is not callable")
         if self.options is not None:
             object.__setattr__(self, "options", frozenset(self.options) - COMMON)
         object.__setattr__(self, "supports", _vocabulary("supports", self.supports, SUPPORTS))
@@ -311,15 +319,15 @@ class Registry:
 
     def failure(self, name: str, noun: str = "method") -> str | None:
         """Why a registered ``name`` cannot be used, one line: "method 'x' is registered
-        (module:SPEC from dist 1.0) but failed to load, so it cannot be used:
+        (module:SPEC from dist 1.0) but broken: it failed to load, so it cannot be used:
         ModuleNotFoundError: ..." (``noun``: "solver" for the command line); None for a
         working entry or an unregistered name (that is an unknown one)."""
         entry = self.entry(name)
         if entry is None or entry.working:
             return None
         return (f"{noun} {name!r} is registered ({entry.target} from "
-                f"{entry.origin or 'unknown origin'}) but failed to load, so it cannot be "
-                f"used: {entry.error}")  # fmt: skip
+                f"{entry.origin or 'unknown origin'}) but broken: it failed to load, so it "
+                f"cannot be used: {entry.error}")  # fmt: skip
 
 
 def discover() -> list[importlib.metadata.EntryPoint]:

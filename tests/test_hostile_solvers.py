@@ -299,7 +299,8 @@ def test_a_plugin_that_fails_to_load_is_named_as_one(monkeypatch):
                                            registry.GROUP)  # fmt: skip
     reg = registry.Registry([broken])
     line = ("method 'broken' is registered (no_such_module_for_lienewton:method from unknown "
-            "origin) but failed to load, so it cannot be used: ModuleNotFoundError: No module "
+            "origin) but broken: it failed to load, so it cannot be used: ModuleNotFoundError: "
+            "No module "
             "named 'no_such_module_for_lienewton'")  # fmt: skip
     assert reg.failure("broken") == line
     assert reg.failure("broken", "solver") == "solver" + line[len("method"):]
@@ -319,7 +320,8 @@ def test_the_example_broken_plugin(monkeypatch):
     solvers.registry.reload()
     assert registry.load_failure("example_broken", "solver") == (
         "solver 'example_broken' is registered (lienewton_example_solver.broken:SPEC from "
-        f"lienewton-example-solver {dist.version}) but failed to load, so it cannot be used: "
+        f"lienewton-example-solver {dist.version}) but broken: it failed to load, so it "
+        "cannot be used: "
         "ModuleNotFoundError: No module named 'lienewton_example_solver_missing_dependency'")
     assert registry.load_failure("example_powell") is None
     assert registry.load_failure("newton") is None

@@ -68,7 +68,10 @@ def test_solvers_lists_the_plugin_its_origin_and_the_broken_entry(capsys, instal
         assert listing[name]["origin"].startswith("lienewton ")
     assert "example_broken" not in solvers.METHODS  # listed, never silently usable
     code, _, err = run(capsys, "solve", "two_link", "--solver", "example_broken")
-    assert code == 2 and "broken" in err and "ModuleNotFoundError" in err
+    assert code == 2 and err.count("\n") == 1
+    # the registry's own line (Registry.failure), then the valid names
+    assert err.startswith("lienewton: error: " + solvers.registry.load_failure(
+        "example_broken", "solver") + "; valid solvers: steepest_descent, newton")  # fmt: skip
 
 
 def test_solve_runs_the_plugin_and_the_harness_checks_its_claim(capsys):
@@ -230,6 +233,10 @@ def test_sweep_files_check_options_when_read(tmp_path):
         "[options.bfgs]\nc1 = 0.1\n": ["options.bfgs", "one of the sweep's solvers"],
         "[options.newton]\ntol = 1e-3\n": ["options.newton.tol", "set by the sweep's own key"],
         "options = 3\n": ["key 'options'", "a table of [options.SOLVER] tables"],
+        # the plugin's own value check (MethodSpec.check_options), before any run
+        "[options.example_powell]\nxtol = 2\n": [
+            "key 'options.example_powell.xtol': method 'example_powell': xtol must be in "
+            "(0, 1), got 2"],
     }
     for extra, fragments in cases.items():
         path = tmp_path / "bad.toml"
@@ -239,7 +246,9 @@ def test_sweep_files_check_options_when_read(tmp_path):
         for fragment in fragments:
             assert fragment in str(info.value), (extra, str(info.value))
     path.write_text('problems = ["two_link"]\nsolvers = ["example_broken"]\n')
-    with pytest.raises(ProblemError, match="broken solver 'example_broken'.*ModuleNotFound"):
+    with pytest.raises(ProblemError, match=r"key 'solvers\[0\]': solver 'example_broken' is "
+                       r"registered \(lienewton_example_solver\.broken:SPEC from .*\) but "
+                       r"broken: it failed to load.*ModuleNotFound"):  # fmt: skip
         sweeps.load_sweep(path)
 
 
@@ -253,3 +262,22 @@ def test_the_recipe_page_shows_the_tested_package():
     assert entry in page
     code = [line for line in module.splitlines() if line.strip()]
     assert f"That is {len(code)} lines of Python" in page
+
+
+def test_every_method_shipped_declares_its_value_check_and_it_is_the_runs_own():
+    """MethodSpec.check_options (docs/own_solver.md): ours, the scipy adapters and ipopt
+    declare one, and it refuses what their runs refuse, with the same message."""
+    bad = {"newton": {"c1": 2.0}, "bfgs": {"c2": -1.0}, "steepest_descent": {"c1": 0.0},
+           "scipy_trust_exact": {"gtol": -1.0}, "ipopt": {"ctol": -1.0},
+           "example_powell": {"xtol": 2.0}}  # fmt: skip
+    for name, options in bad.items():
+        spec = solvers.registry.get(name)
+        assert spec.check_options is not None, name
+        with pytest.raises(solvers.SolverError) as checked:
+            spec.check_options(options)
+        with pytest.raises(solvers.SolverError) as ran:
+            solvers.minimize(build(load_problem("two_link")).objective, method=name, **options)
+        assert str(checked.value) == str(ran.value), name
+        spec.check_options({})  # the defaults pass
+    with pytest.raises(solvers.SolverError, match="check_options is not callable"):
+        solvers.MethodSpec("m", lambda p, x0=None: None, check_options="no")

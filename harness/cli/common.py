@@ -113,10 +113,9 @@ def unknown_solver_error(name: str, extra: str = "") -> UsageError:
     from lienewton import solvers
 
     valid = f"valid solvers: {', '.join(solvers.METHODS)}{extra}"
-    entry = solvers.registry.registry().entry(name)
-    if entry is not None:
-        return UsageError(f"solver {name!r} is installed but broken: it failed to load "
-                          f"({entry.target}: {entry.error}); {valid}")  # fmt: skip
+    failure = solvers.registry.load_failure(name, "solver")  # the registry's own line
+    if failure is not None:
+        return UsageError(f"{failure}; {valid}")
     return UsageError(f"unknown solver {name!r}; {valid}")
 
 

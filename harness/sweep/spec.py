@@ -283,11 +283,10 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
     names = check.str_list(where, "solvers", data["solvers"])
     for i, s in enumerate(names):
         if s not in solvers.METHODS:
-            entry = solvers.registry.registry().entry(s)
-            what = "unknown solver" if entry is None else "broken solver"
-            why = "" if entry is None else f" ({entry.target}: {entry.error})"
+            # a broken plugin in the registry's own words (Registry.failure)
+            what = solvers.registry.load_failure(s, "solver") or f"unknown solver {s!r}"
             raise ProblemError(
-                f"{where}: key 'solvers[{i}]': {what} {s!r}{why}; expected one "
+                f"{where}: key 'solvers[{i}]': {what}; expected one "
                 f"of {', '.join(solvers.METHODS)}"
             )
     options = _parse_options(where, data.get("options", {}), names)
@@ -350,18 +349,6 @@ def parse_sweep(data: dict[str, Any], where: str, base: Path | None = None) -> S
 _SWEEP_SET = ("tol", "max_iter", "criterion", "max_time")
 
 
-class _Reached(Exception):
-    """The method read its problem: it had checked its options and accepted them."""
-
-
-class _Probe:
-    """A stand-in problem for :func:`_check_values`: its first use ends the call, so the
-    method runs its own option checks and nothing else (no objective, no evaluation)."""
-
-    def __getattr__(self, name: str) -> Any:
-        raise _Reached
-
-
 def _frozen(value: Any) -> Any:
     return tuple(_frozen(v) for v in value) if isinstance(value, list) else value
 
@@ -403,26 +390,22 @@ def _parse_options(
 
 
 def _check_values(where: str, solver: str, pairs: list[tuple[str, Any]]) -> None:
-    """The option values, checked now by the method's own checks (those ``solve
-    --option`` meets: :mod:`lienewton.solvers.options_check`'s rules, which
-    ``make_method`` applies before the run touches its problem), not at run time as error
-    rows.  The method is called on a :class:`_Probe`, which ends the call once the checks
-    have passed.  Each option alone first (the message names its key), then the table
-    (bounds naming another option: c2 in (c1, 1)).  Only lienewton's own methods are
-    called so: a plugin's function may do anything before it reads its problem, so its
-    values are checked by its runs (its keys were checked above)."""
-    spec = solvers.registry.get(solver)
-    if not solvers.registry.is_ours(spec):
+    """The option values, checked now by the method's own check
+    (``MethodSpec.check_options``, the one its runs and ``solve --option`` meet), not at
+    run time as error rows.  Each option alone first (the message names its key), then
+    the table (bounds naming another option: c2 in (c1, 1)).  A method that declares no
+    check (a plugin's may not) has its values checked by its runs (its keys were checked
+    above)."""
+    check_values = solvers.registry.get(solver).check_options
+    if check_values is None:
         return
 
     def call(options: dict[str, Any], key: str) -> None:
         try:
-            spec.fn(_Probe(), None, **options)
-        except _Reached:
-            return
+            check_values(options)
         except SolverError as e:
             raise ProblemError(f"{where}: key {key!r}: {e}") from None
-        except (TypeError, ValueError) as e:  # an adapter's float(value) before the problem
+        except (TypeError, ValueError) as e:  # a plugin's float(value)
             raise ProblemError(f"{where}: key {key!r}: method {solver!r} refused the value: "
                                f"{type(e).__name__}: {e}") from None  # fmt: skip
 

@@ -88,7 +88,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, TextIO
 
 import numpy as np
@@ -433,18 +433,8 @@ def ipopt(
         SolverError: an option IPOPT refuses, a Jacobian outside its structure, or an
             IPOPT set-up or internal error.
     """
-    options = dict(options)
     ctol_given = "ctol" in options
-    ctol = options.pop("ctol", DEFAULT_CTOL)
-    if not Real(0).check(ctol):  # the type before ">" (options_check's rule)
-        raise SolverError(f"method 'ipopt': ctol must be a positive finite real number, got "
-                          f"{shown(ctol)}")  # fmt: skip
-    ctol = float(ctol)
-    if "ipopt_tol" in options:
-        options["tol"] = options.pop("ipopt_tol")
-    # checked against the installed IPOPT's options before anything is evaluated, so that
-    # IPOPT never prints its own refusal (solvers/plugins/ipopt_options.py)
-    options = checked(options, {"tol": "ipopt_tol"})
+    options, ctol = _options(options)
     iters = MAX_ITER if max_iter is None else int(max_iter)
     cons = constraints_of(problem)
     kw = dict(method=NAME, tol=tol, max_iter=iters, criterion=criterion, max_time=max_time,
@@ -546,10 +536,31 @@ def _constrained(result: Result, nlp: _Problem, cons: Constraints) -> Result:
     )
 
 
+def _options(options: Mapping[str, Any]) -> tuple[dict[str, Any], float]:
+    """IPOPT's options under IPOPT's names (``ipopt_tol`` as ``tol``) and our ``ctol``,
+    checked before anything is evaluated: ``ctol`` by its rule, the rest against the
+    installed IPOPT's options, so that IPOPT never prints its own refusal
+    (solvers/plugins/ipopt_options.py)."""
+    options = dict(options)
+    ctol = options.pop("ctol", DEFAULT_CTOL)
+    if not Real(0).check(ctol):  # the type before ">" (options_check's rule)
+        raise SolverError(f"method 'ipopt': ctol must be a positive finite real number, got "
+                          f"{shown(ctol)}")  # fmt: skip
+    if "ipopt_tol" in options:
+        options["tol"] = options.pop("ipopt_tol")
+    return checked(options, {"tol": "ipopt_tol"}), float(ctol)
+
+
+def check_ipopt_options(options: Mapping[str, Any]) -> None:
+    """``MethodSpec.check_options``: what :func:`ipopt` refuses before it runs."""
+    _options(options)
+
+
 SPEC = MethodSpec(
     NAME,
     ipopt,
     options=None,  # any IPOPT option, passed through (module docstring)
     supports={"bounds", "constraints", "banded_hessian", "dense_hessian", "gradient"},
     needs={"fun", "grad", "hess"},
+    check_options=check_ipopt_options,
 )

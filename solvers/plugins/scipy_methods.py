@@ -47,7 +47,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -308,8 +308,30 @@ def _status(adapter: Adapter, res) -> tuple[Status, str]:
     return status, detail
 
 
+def _valid(adapter: Adapter) -> list[str]:
+    return sorted(adapter.options | ({"ctol"} if adapter.constraints else set()))
+
+
+def _check(adapter: Adapter) -> Callable[[Mapping[str, Any]], None]:
+    """The adapter's option check (``MethodSpec.check_options``), which its method runs."""
+    valid = _valid(adapter)
+    related = {k: v for k, v in RELATED.items() if k in adapter.options}
+
+    def check(options: Mapping[str, Any]) -> None:
+        unknown = set(options) - set(valid)
+        if unknown:
+            raise SolverError(
+                f"unknown option(s) {', '.join(sorted(unknown))} for method "
+                f"{adapter.name!r}; valid: {', '.join(valid)}"
+            )
+        check_options(adapter.name, RULES, {**related, **options}, given=dict(options))
+
+    return check
+
+
 def _method(adapter: Adapter) -> Callable[..., Result]:
-    valid = sorted(adapter.options | ({"ctol"} if adapter.constraints else set()))
+    check = _check(adapter)
+    valid = _valid(adapter)
 
     def fn(
         problem,
@@ -323,15 +345,8 @@ def _method(adapter: Adapter) -> Callable[..., Result]:
         output: TextIO | None = None,
         **options: Any,
     ) -> Result:
-        unknown = set(options) - set(valid)
-        if unknown:
-            raise SolverError(
-                f"unknown option(s) {', '.join(sorted(unknown))} for method "
-                f"{adapter.name!r}; valid: {', '.join(valid)}"
-            )
         options0 = set(options)
-        related = {k: v for k, v in RELATED.items() if k in adapter.options}
-        check_options(adapter.name, RULES, {**related, **options}, given=options)
+        check(options)
         options = dict(options)
         ctol = float(options.pop("ctol", DEFAULT_CTOL))
         cons = constraints_of(problem)
@@ -408,7 +423,8 @@ def _constrained(result: Result, run: _Run, cons) -> Result:
 def _spec(name: str) -> MethodSpec:
     a = ADAPTERS[name]
     opts = a.options | ({"ctol"} if a.constraints else set())
-    return MethodSpec(name, _method(a), options=opts, supports=a.supports, needs=a.needs)
+    return MethodSpec(name, _method(a), options=opts, supports=a.supports, needs=a.needs,
+                      check_options=_check(a))  # fmt: skip
 
 
 TRUST_EXACT = _spec("scipy_trust_exact")

@@ -3,12 +3,19 @@
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
-from lienewton.solvers import MethodSpec, Status, Tracker
+from lienewton.solvers import MethodSpec, SolverError, Status, Tracker
+
+
+def check(options):  # the values, before any run: a sweep calls it when its file is read
+    xtol = options.get("xtol", 1e-4)
+    if isinstance(xtol, bool) or not isinstance(xtol, int | float) or not 0 < xtol < 1:
+        raise SolverError(f"method 'example_powell': xtol must be in (0, 1), got {xtol!r}")
 
 
 def powell(problem, x0=None, *, tol=1e-2, max_iter=1000, criterion="absolute",
            max_time=None, callback=None, output=None, xtol=1e-4):
     """Powell's search on J (scipy); our gradient only for the stopping test."""
+    check({"xtol": xtol})
     t = Tracker(problem, x0, method="example_powell", tol=tol, max_iter=max_iter,
                 criterion=criterion, max_time=max_time, callback=callback, output=output)
     last = {}
@@ -36,4 +43,4 @@ def powell(problem, x0=None, *, tol=1e-2, max_iter=1000, criterion="absolute",
 
 SPEC = MethodSpec("example_powell", powell, options={"xtol"},
                   supports={"bounds", "banded_hessian", "dense_hessian", "gradient"},
-                  needs={"fun", "grad"})
+                  needs={"fun", "grad"}, check_options=check)
