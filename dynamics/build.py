@@ -926,8 +926,8 @@ def _spline(problem: Problem, where: str, passive: bool = False
     # Checked here rather than in parse_problem: a sweep replaces control_points.
     if isinstance(m, int | np.integer) and m > MAX_CONTROL_POINTS:
         raise ProblemError(
-            f"{where}: key '{key}': got {m}, expected an integer in [{k + 1}, "
-            f"{MAX_CONTROL_POINTS}] (degree + 1 to the largest supported)"
+            f"{where}: key '{key}': got {m}, expected an integer in [{least}, "
+            f"{MAX_CONTROL_POINTS}] (the fewest this spline takes to the largest supported)"
             if key == "spline.control_points" else
             f"{where}: key '{key}': gives {m} control points, expected at most "
             f"{MAX_CONTROL_POINTS}"

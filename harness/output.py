@@ -282,13 +282,21 @@ def comparison_cells(name: str, r: Result) -> tuple[str, ...]:
             _num(r.grad_norm, ".3e"), r.status.name.lower())  # fmt: skip
 
 
-def format_result(problem: str, solver: str, result: Result, tol: float | None = None) -> str:
+def format_result(problem: str, solver: str, result: Result, tol: float | None = None,
+                  criterion: str = "absolute") -> str:  # fmt: skip
     """A few lines summarising one run: solver, status (with the test that ended it), the
     run's own account where it gives one (``detail``: e.g. how the augmented Lagrangian
-    reached its KKT point), iterations, J, ‖g‖, time, bounds, and a constrained run's rows."""
+    reached its KKT point), iterations, J, ‖g‖ beside the threshold it was held to (the
+    relative criterion's tol·max(1, |J|) at the returned J), time, bounds, and a
+    constrained run's rows."""
     n = result.x.size
     active = int(np.count_nonzero(result.active_lower) + np.count_nonzero(result.active_upper))
-    gline = _num(result.grad_norm, ".3e") + (f" (tol {tol:g})" if tol is not None else "")
+    gline = _num(result.grad_norm, ".3e")
+    if tol is not None and criterion == "relative":
+        scale = max(1.0, abs(result.fun)) if math.isfinite(result.fun) else math.nan
+        gline += f" (tol {tol:g}·max(1, |J|) = {_num(tol * scale, '.3g')}, relative)"
+    elif tol is not None:
+        gline += f" (tol {tol:g})"
     lines = [
         ("problem", problem),
         ("solver", solver),

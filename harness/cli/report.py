@@ -212,9 +212,11 @@ def solve_problem(
             failures.append((solver, f"{type(e).__name__}: {e}"))
         finally:
             tick(1)
-    p = writer.add_problem(name, built, runs)
-    p.failures = failures
-    p.tol, p.criterion = tol, criterion
+    from lienewton.harness.validation.stationarity import ctol_of
+
+    ctols = {s: ctol_of(o) for s, o in (options or {}).items() if o and "ctol" in o}
+    p = writer.add_problem(name, built, runs, failures=failures, tol=tol, criterion=criterion,
+                           ctols=ctols)  # fmt: skip
     p.notes.extend(starts_markdown((found or {}).get(name, {})))
     p.notes.extend(unable + ([""] if unable else []))
     best = p.shown()

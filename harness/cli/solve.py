@@ -14,6 +14,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,6 +37,7 @@ from lienewton.harness.tolerance import (  # noqa: F401 (the names stay importab
     OTHER_TOLERANCE,
     PAPER_TOLERANCE,
     default_tolerance,  # (criterion, tol) per problem file: one rule for every command
+    describe,
 )
 from lienewton.models import problem as problems
 from lienewton.models.errors import ProblemError
@@ -127,12 +129,15 @@ def _options(options: dict | None) -> dict:
     return {"options": dict(options)} if options else {}
 
 
-def _measure(built: BuiltProblem, result: solvers.Result, args: argparse.Namespace):
+def _measure(built: BuiltProblem, result: solvers.Result, args: argparse.Namespace,
+             options: dict[str, Any] | None):  # fmt: skip
     """The harness's own stationarity measure at the returned x
-    (:mod:`lienewton.harness.validation.stationarity`), at the run's tol and criterion."""
-    from lienewton.harness.validation.stationarity import measure_result
+    (:mod:`lienewton.harness.validation.stationarity`), at the run's tol, criterion and
+    ``ctol`` (``--option ctol=...``, else the default)."""
+    from lienewton.harness.validation.stationarity import ctol_of, measure_result
 
-    return measure_result(built.objective, result, tol=args.tol, criterion=args.criterion)
+    return measure_result(built.objective, result, tol=args.tol, criterion=args.criterion,
+                          ctol=ctol_of(options))  # fmt: skip
 
 
 def _shown_path(path: str | Path) -> str:
@@ -208,7 +213,7 @@ def _solve(args: argparse.Namespace) -> int:
         else:
             refined = _refine(built, solver, args, starts, options)
             built, result = refined.built, refined.result
-        measured = _measure(built, result, args)
+        measured = _measure(built, result, args, options)
     if args.json:
         max_iter = args.max_iter
         if max_iter is None:
@@ -227,7 +232,8 @@ def _solve(args: argparse.Namespace) -> int:
             record["settings"]["options"] = options
         print(output.dumps(record))
     else:
-        print(output.format_result(built.problem.name, solver, result, tol=args.tol))
+        print(output.format_result(built.problem.name, solver, result, tol=args.tol,
+                                   criterion=args.criterion))  # fmt: skip
         for line in between_nodes_lines(built, result.x):
             print(line)
         print(f"harness check: ‖pg‖ {measured.line(result.success)}")
@@ -399,9 +405,10 @@ def _compare(args: argparse.Namespace) -> int:
     p = built.problem
     print(
         f"{p.name}: {len(obj.joint_names)} joints, {obj.spline.n_ctrl} control points, "
-        f"degree {obj.spline.degree}, {obj.n} free parameters; tol {args.tol:g}"
+        f"degree {obj.spline.degree}, {obj.n} free parameters; "
+        f"{describe(args.criterion, args.tol)}"
     )
-    measures = {name: _measure(built, r, args) for name, r in runs}
+    measures = {name: _measure(built, r, args, options[name]) for name, r in runs}
     print(output.format_comparison(runs, measures))
     for name, r in runs:  # the harness's own measure against each method's claim
         if r.success and not measures[name].stationary:

@@ -155,7 +155,8 @@ def _validate(args: argparse.Namespace) -> int:
             criterion, tol = default_tolerance(problem, None, None)
             result = solvers.minimize(built.objective, method="newton", tol=tol,
                                       criterion=criterion)  # fmt: skip
-            print(output.format_result(built.problem.name, "newton", result, tol=tol))
+            print(output.format_result(built.problem.name, "newton", result, tol=tol,
+                                       criterion=criterion))  # fmt: skip
             if not result.success:  # a run that does not converge exits 1, as `solve`'s
                 print(f"{PROG}: {built.problem.name}: newton did not converge "
                       f"({result.status.name.lower()}); nothing to validate", file=sys.stderr)

@@ -206,10 +206,13 @@ class ReportWriter:
         *,
         validation=None,
         validation_note: str | None = None,
+        **fields: Any,
     ) -> ProblemReport:
         """Add a solved problem: its :class:`~lienewton.dynamics.build.BuiltProblem` and its
-        (solver, result) runs."""
-        return self.add(ProblemReport(name, built, list(runs), validation, validation_note))
+        (solver, result) runs; ``fields``: other :class:`ProblemReport` fields (``failures``,
+        ``tol``, ``criterion``, ``ctols``)."""
+        return self.add(ProblemReport(name, built, list(runs), validation, validation_note,
+                                      **fields))  # fmt: skip
 
     def add_unsupported(
         self, name: str, message: str, solvers: Sequence[str] = (), *, status: str = NOT_SUPPORTED

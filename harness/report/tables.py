@@ -69,6 +69,8 @@ class ProblemReport:
         notes: extra lines shown under the problem's table.
         tol, criterion: the stopping test its runs used (``"relative"``: tol × max(1, |J|));
             tol None: the report's (the writer's ``tol``, absolute).
+        ctols: solver -> the ``ctol`` option its run was given (the harness's measure
+            holds it to that; others to the default).
     """
 
     name: str
@@ -83,6 +85,7 @@ class ProblemReport:
     notes: list[str] = field(default_factory=list)
     tol: float | None = None
     criterion: str = "absolute"
+    ctols: dict[str, float] = field(default_factory=dict)
 
     @property
     def obj(self):
@@ -123,12 +126,14 @@ def measures(p: ProblemReport, tol: float | None) -> dict[str, Any]:
     """solver → the harness's own stationarity measure of its run at the report's tol
     (:mod:`lienewton.harness.validation.stationarity`; empty without a tol or a built
     problem)."""
-    from lienewton.harness.validation.stationarity import measure_result
+    from lienewton.harness.validation.stationarity import DEFAULT_CTOL, measure_result
 
     tol = p.tol if p.tol is not None else tol  # the problem's own test first
     if tol is None or not p.solved:
         return {}
-    return {name: measure_result(p.obj, r, tol=tol, criterion=p.criterion) for name, r in p.runs}
+    return {name: measure_result(p.obj, r, tol=tol, criterion=p.criterion,
+                                 ctol=p.ctols.get(name, DEFAULT_CTOL))
+            for name, r in p.runs}  # fmt: skip
 
 
 def results_frame(problems: Sequence[ProblemReport], tol: float | None = None):

@@ -39,7 +39,7 @@ from lienewton.harness.sweep.spec import (
     one_line,
     start_point,
 )
-from lienewton.harness.validation.stationarity import measure_result
+from lienewton.harness.validation.stationarity import ctol_of, measure_result
 
 HISTORY = "history"  # the row key of a run's per-iterate history (not a CSV column)
 
@@ -189,7 +189,8 @@ def _stationarity(obj, result, spec: RunSpec) -> dict[str, Any]:
     """The harness's own measure at the returned x, the row's ``stationarity*`` columns
     (:mod:`lienewton.harness.validation.stationarity`; one test per problem, the run's
     ``criterion`` and ``tol``, for every method)."""
-    st = measure_result(obj, result, tol=spec.tol, criterion=spec.criterion)
+    st = measure_result(obj, result, tol=spec.tol, criterion=spec.criterion,
+                        ctol=ctol_of(spec.options))  # the run's own ctol option, if any
     return {"stationarity": st.residual, "stationarity_violation": st.violation,
             "stationary": st.stationary, "stationarity_tol": st.threshold}  # fmt: skip
 

@@ -8,13 +8,16 @@ bound below is refused with a :class:`ReplayBoundError` naming the value, the bo
 to change, before the first step:
 
 * :data:`MIN_TIMESTEP` — the smallest replay step, s.  The stiffest model shipped with the
-  robot problems (dm-control's manipulator, a 7.2 µs joint time constant) is replayed at
-  10 µs; 1 µs leaves a factor of ten below it.
+  robot problems (dm-control's manipulator, a 7.2 µs joint time constant and a coupled
+  mode of 4.2 µs) is replayed at 5.79 µs; 1 µs leaves a factor of five below it.
 * :data:`MAX_REPLAY_STEPS` — the most steps of one replay at the finer step dt/2, i.e.
-  2·t_f/dt.  The manipulator needs 3.0e5 (t_f = 1.5 s at 10 µs, its replays took 4 min 46 s
-  in all with both cores busy, load 5–7); every other bundled and robot problem needs at
-  most 2.0e4 (t_f ≤ 3 s at ≥ 0.2 ms).  5e5 admits all of them and caps one ``validate``
-  at roughly ten minutes on this 2-core machine.
+  2·t_f/dt.  The manipulator needs 5.2e5 (t_f = 1.5 s at 5.79 µs, the step of its fastest
+  coupled mode); every other bundled and robot problem needs at most 2.0e4 (t_f ≤ 3 s at
+  ≥ 0.2 ms).  1e6 admits all of them with a factor of 1.9 to spare
+  (``tests/reliability/test_hostile_inputs.py`` checks each at the step ``validate``
+  chooses) and caps one ``validate`` at roughly twenty minutes on this 2-core machine.
+  When the step the model's stability allows is too short for the motion, the message
+  says so instead of suggesting a longer, unstable step.
 
 * the windowed replay's ``window`` — at least one replay step: a shorter window used to be
   rounded up to one step while the report printed the window asked for (``--window 1e-9``
@@ -34,7 +37,7 @@ import math
 from lienewton.models.errors import LieNewtonError
 
 MIN_TIMESTEP = 1e-6  # s
-MAX_REPLAY_STEPS = 500_000  # steps of one replay at dt/2
+MAX_REPLAY_STEPS = 1_000_000  # steps of one replay at dt/2
 
 
 WINDOW_RTOL = 1e-9  # a window this close below one step is one step (0.1/50 rounds)
@@ -86,13 +89,16 @@ def check_timestep(dt: float, what: str = "--timestep") -> float:
     return float(dt)
 
 
-def check_replay(t_f: float, dt: float, what: str = "--timestep") -> None:
+def check_replay(t_f: float, dt: float, what: str = "--timestep",
+                 stability: float | None = None) -> None:  # fmt: skip
     """The replays of a motion of ``t_f`` s at ``dt`` (and dt/2) stay within the bounds.
 
     Args:
         t_f: the motion's duration, s.
         dt: the replay step, s (the replay also runs at dt/2).
         what: the option or key that set ``dt``, for the message.
+        stability: the model's stable RK4 step, s (``Stiffness.rk4_step``), or None: the
+            message then does not suggest a longer step than the model allows.
     Raises:
         ReplayBoundError: dt below :data:`MIN_TIMESTEP`, above t_f, or 2·t_f/dt above
             :data:`MAX_REPLAY_STEPS`.
@@ -102,9 +108,15 @@ def check_replay(t_f: float, dt: float, what: str = "--timestep") -> None:
         raise ReplayBoundError(f"{what}: got {dt:g} s, expected a step at most t_f = {t_f:g} s")
     steps = 2.0 * t_f / dt
     if steps > MAX_REPLAY_STEPS:
+        need = 2 * t_f / MAX_REPLAY_STEPS
+        if stability is not None and need > stability:  # no step both stable and allowed
+            fix = (f"the model's RK4 stability allows a step of at most {stability:.3g} s, so "
+                   f"give a motion of at most {MAX_REPLAY_STEPS * stability / 2:.3g} s, or "
+                   "--integrator implicitfast")  # fmt: skip
+        else:
+            fix = f"give a step of at least {need:.3g} s, or a shorter motion"
         raise ReplayBoundError(
             f"{what}: the replay of t_f = {t_f:g} s at dt/2 = {dt / 2:g} s takes {steps:.3g} "
             f"steps, expected at most {MAX_REPLAY_STEPS:.3g} (lienewton's bound on replay "
-            f"work); give a step of at least {2 * t_f / MAX_REPLAY_STEPS:.3g} s, or a shorter "
-            "motion"
+            f"work); {fix}"
         )

@@ -18,11 +18,11 @@ every method:
 
 A run is *stationary* when the residual is ≤ tol (× max(1, |J|) for the relative
 criterion) and, with constraints, the violation and the complementarity are ≤ ctol
-(:data:`DEFAULT_CTOL`, the constraint spec's default, in each row's units): one tolerance
-for all methods. This is computed here, with numpy and scipy only, independently of the
-solvers' own helpers, so that a method's claim is checked and not repeated. The
-measure costs one ``grad`` evaluation (and one ``constraints.jacobian``), not counted in
-the run's evaluations.
+(:data:`DEFAULT_CTOL`, the constraint spec's default, in each row's units, or the run's
+own ``ctol`` option: :func:`ctol_of`): one tolerance for all methods. This is computed
+here, with numpy and scipy only, independently of the solvers' own helpers, so that a
+method's claim is checked and not repeated. The measure costs one ``grad`` evaluation
+(and one ``constraints.jacobian``), not counted in the run's evaluations.
 """
 
 from __future__ import annotations
@@ -35,6 +35,14 @@ import numpy as np
 import scipy.sparse
 
 DEFAULT_CTOL = 1e-6  # per constraint row, in its units (the constraint spec's default)
+
+
+def ctol_of(options: Any) -> float:
+    """The feasibility tolerance a run was given: its ``ctol`` option (a mapping of the
+    method's options, or (key, value) pairs), else :data:`DEFAULT_CTOL`; the harness
+    judges the run at the tolerance it was asked to meet (``--option ctol=1e-7``)."""
+    given = dict(options or {}).get("ctol")
+    return DEFAULT_CTOL if given is None else float(given)
 
 
 @dataclasses.dataclass(frozen=True)

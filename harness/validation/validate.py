@@ -772,6 +772,23 @@ def _criteria(v: dict, th: dict[str, float]) -> tuple[list[Criterion], str]:
     return out, decided
 
 
+def chosen_timestep(built, m0, x: np.ndarray, integrator: str = "rk4"):
+    """The stiffness along the plan and the replay step ``validate`` chooses for it.
+
+    Args:
+        m0: the replay's model (:func:`replay_model`).  x: the free control points, (N,).
+        integrator: "rk4" (the step also keeps RK4 stable) or "implicitfast".
+    Returns:
+        (:class:`~lienewton.harness.validation.stiffness.Stiffness` at 41 poses of the
+        plan, the largest step ≤ 2 ms dividing t_f, and with RK4 ≤ its stable step).
+    """
+    t_f = built.objective.spline.t_f
+    poses = built.objective.joint_states(x, np.linspace(0.0, t_f, 41))[0]
+    stiffness = stiff.time_constants(m0, poses)  # the model's own (servos included)
+    bound = stiffness.rk4_step if integrator == "rk4" else math.inf
+    return stiffness, stiff.stable_timestep(t_f, bound)
+
+
 def validate(
     built,
     x,
@@ -812,14 +829,13 @@ def validate(
     from lienewton.harness.validation import passive as pas  # issue 24: passive joints
 
     notes = notes + tuple(pas.notes(built, x))
-    poses = obj.joint_states(x, np.linspace(0.0, t_f, 41))[0]
-    stiffness = stiff.time_constants(m0, poses)  # the model's own (servos included)
-    bound = stiffness.rk4_step
+    stiffness, chosen = chosen_timestep(built, m0, x, integrator)
     source = "given" if timestep is not None else "chosen"
     if timestep is None:
-        timestep = stiff.stable_timestep(t_f, bound if integrator == "rk4" else math.inf)
+        timestep = chosen
     # before the first replay: at most MAX_REPLAY_STEPS steps at dt/2 (harness/validation/bounds)
-    bounds.check_replay(t_f, timestep, "timestep" if source == "given" else "chosen timestep")
+    bounds.check_replay(t_f, timestep, "timestep" if source == "given" else "chosen timestep",
+                        stability=stiffness.rk4_step if integrator == "rk4" else None)
     bounds.window_steps(window, timestep, "replay step" if source == "given" else
                         "chosen replay step")  # fmt: skip
     track_step, fb, gains = timestep, None, None
@@ -875,7 +891,7 @@ def validate(
         verdict="pass" if all(c.passed for c in criteria) else "fail", decided_by=decided,
         notes=notes, problem=built.problem.name,
         replay_threshold=th["replay_error"], tracking=rt, gains=gains, stiffness=stiffness,
-        timestep_source=source, integrator=integrator, step_bound=bound,
+        timestep_source=source, integrator=integrator, step_bound=stiffness.rk4_step,
         replay_joint_units=tuple(_unit(built, n) for n in names),
         constraint_check=check, targets=targets,
     )  # fmt: skip

@@ -23,6 +23,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import textwrap
@@ -568,30 +569,51 @@ def test_validate_non_finite_steps_are_refused(capsys, option, value):
 
 def test_too_many_replay_steps_are_refused_before_solving(tmp_path, capsys):
     problem = two_link_copy(tmp_path, **{"t_f = 1.0": "t_f = 500.0"})
-    code, out, err = run(capsys, "validate", problem, "--timestep", "1e-3")
-    one_line(code, err, "1e+06 steps", f"at most {bounds.MAX_REPLAY_STEPS:.3g}",
-             "give a step of at least 0.002 s")
+    code, out, err = run(capsys, "validate", problem, "--timestep", "5e-4")
+    one_line(code, err, "2e+06 steps", f"at most {bounds.MAX_REPLAY_STEPS:.3g}",
+             "give a step of at least 0.001 s")
     assert "iterations" not in out
 
 
 def test_the_chosen_step_is_bounded_too_before_the_first_replay(tmp_path):
     from lienewton.harness.validation.validate import validate
 
-    built = build(load_problem(two_link_copy(tmp_path, **{"t_f = 1.0": f"t_f = {MAX_T_F}"})))
-    with pytest.raises(bounds.ReplayBoundError, match="chosen timestep: the replay of t_f = 600"):
-        validate(built, built.objective.x0)  # the default 2 ms: 6e5 steps at 1 ms
+    # dm-control's manipulator over 3 s: its stable step (5.79 µs) needs 1.04e6 steps at
+    # dt/2, and no longer step is stable, so the message must not suggest one.
+    from lienewton.models.problem import robot_problems
+
+    text = next(p for p in robot_problems() if p.name == "manipulator.toml").read_text()
+    assert "t_f = 1.5\n" in text
+    (tmp_path / "long.toml").write_text(text.replace("t_f = 1.5\n", "t_f = 3.0\n"))
+    built = build(load_problem(tmp_path / "long.toml"))
+    with pytest.raises(bounds.ReplayBoundError) as info:
+        validate(built, built.objective.x0)
+    said = str(info.value)
+    assert said.startswith("chosen timestep: the replay of t_f = 3 s at dt/2 = 2.89")
+    assert "steps, expected at most 1e+06" in said and "give a step of at least" not in said
+    assert re.search(r"the model's RK4 stability allows a step of at most 5\.79e-06 s, so "
+                     r"give a motion of at most 2\.9 s, or --integrator implicitfast$", said)
 
 
 def test_every_shipped_problem_is_within_the_bounds():
     """The bounds admit every bundled and robot problem: t_f, and the replay at the step
-    validate uses by default (2 ms, or the stable step of the stiffest model, 10 µs)."""
+    validate chooses (2 ms, or the stable step of the model along the guess's poses: the
+    manipulator's 5.79 µs, 5.2e5 steps at dt/2)."""
+    from lienewton.harness.validation.replay_model import DEFAULT_TIMESTEP, replay_model
+    from lienewton.harness.validation.validate import chosen_timestep
     from lienewton.models.problem import bundled_problems, robot_problems
 
+    steps = {}
     for path in bundled_problems() + robot_problems():
-        t_f = load_problem(path).t_f
+        built = build(load_problem(path))
+        t_f = built.objective.spline.t_f
         assert t_f <= MAX_T_F
-        bounds.check_replay(t_f, 2e-3)
-    bounds.check_replay(1.5, 1.0e-5)  # dm-control's manipulator at its chosen 10 µs
+        m0, _ = replay_model(built, DEFAULT_TIMESTEP, "rk4")
+        stiffness, dt = chosen_timestep(built, m0, built.objective.x0)
+        bounds.check_replay(t_f, dt, stability=stiffness.rk4_step)
+        steps[built.problem.name] = 2 * t_f / dt
+    assert max(steps, key=steps.get) == "manipulator"
+    assert 5.1e5 < steps["manipulator"] < 5.3e5 < bounds.MAX_REPLAY_STEPS / 1.8
 
 
 # =========================================================================== sweep CSVs
