@@ -90,6 +90,8 @@ STRUCTURES = ("tree", "coupled_tree", "closed_chain")
 # fixed rate, so their work grows with t_f (t_f = 1e9 s asked for 3.6 TiB after every solve
 # of a report had run).  Ten minutes is 200 times the longest shipped problem (3 s).
 MAX_T_F = 600.0
+# Most Gauss–Legendre nodes per span (``dynamics.bspline.gauss_legendre``'s own limit)
+MAX_POINTS_PER_SPAN = 64
 # A singular value of M = A E below this, relative to the largest (and to 1), counts as
 # zero: the moment arms are O(1) gears and tendon coefficients (coupled.PIVOT_TOL's value).
 ACTUATION_TOL = 1e-10
@@ -361,7 +363,10 @@ def _build(problem: Problem, threads: int | None) -> BuiltProblem:
     _check_constraints(obj, where)
     return BuiltProblem(obj, model, problem, loop, coupled, tuple(act_names),
                         {c.name: c.a0 for c in holds}, act,
-                        notes=tuple(_soft_notes(problem, model, loop, coupled)),
+                        notes=tuple(_soft_notes(problem, model, loop, coupled)
+                                    + _unused_notes(problem, model, loop, coupled,
+                                                    (lim_lo, lim_hi), where)
+                                    + _keyframe_notes(problem, model)),
                         infeasible_notes=() if split is None else (split,))  # fmt: skip
 
 
@@ -388,7 +393,32 @@ def _load_model(problem: Problem, where: str) -> Model:
                 f"{where}: key '{key}': no keyframe {name!r} in {problem.mjcf}; "
                 f"keyframes are {keys}"
             )
+    for key, name in (("start", problem.start_keyframe), ("end", problem.end_keyframe)):
+        _check_keyframe_at_rest(model, key, name, problem.mjcf, where)
     return model
+
+
+def _check_keyframe_at_rest(model: Model, key: str, name: str | None, mjcf: str,
+                            where: str) -> None:  # fmt: skip
+    """A keyframe that ``start``/``end`` names sets no joint velocity or actuator
+    activation: the plan starts and ends at rest (q̇ = 0), so its pose alone is used, and
+    a moving keyframe is refused rather than its velocity dropped.  (Its ``ctrl`` is
+    replaced by the plan's forces: :func:`_keyframe_notes`.)"""
+    if name is None:
+        return
+    for kname, qvel, act, _ in model.keyframe_states:
+        if kname != name:
+            continue
+        moving = [f"joint {model.joint_names[j]!r} qvel {float(qvel[j]):.6g}"
+                  for j in np.flatnonzero(qvel != 0)]  # fmt: skip
+        moving += [f"act[{i}] {float(act[i]):.6g}" for i in np.flatnonzero(act != 0)]
+        if moving:
+            raise ProblemError(
+                f"{where}: key '{key}': keyframe {name!r} of {mjcf} sets {', '.join(moving)}, "
+                "but the plan starts and ends at rest (q̇ = 0, the pose of the keyframe "
+                "only); expected a keyframe with zero qvel and act"
+            )
+        return
 
 
 def _holds(problem: Problem, model: Model, where: str) -> list[Coupling]:
@@ -784,12 +814,16 @@ def _force_terms(problem: Problem, model: Model, holds, act_names, alias, where:
     """(w, lo, hi), each (na,): the force weights w_k > 0 of ``[cost] weights`` and the
     soft limits (:func:`_force_limits`)."""
     w = _actuator_vector(act_names, alias, problem.weights, where, "cost.weights", None)
-    if np.any(w <= 0):
-        raise ProblemError(f"{where}: key 'cost.weights': expected weights > 0, got {w.tolist()}")
+    if np.any(w <= 0):  # the loader refuses these by key; Problem.replace does not check
+        k = int(np.flatnonzero(w <= 0)[0])
+        raise ProblemError(f"{where}: key 'cost.weights.{act_names[k]}': got {float(w[k])!r}, "
+                           "expected a weight > 0")  # fmt: skip
     lim = _actuator_vector(act_names, alias, problem.torque_limits, where, "cost.torque_limits",
                            np.nan)  # fmt: skip
     if np.any(lim <= 0):
-        raise ProblemError(f"{where}: key 'cost.torque_limits': expected limits > 0")
+        k = int(np.flatnonzero(lim <= 0)[0])
+        raise ProblemError(f"{where}: key 'cost.torque_limits.{act_names[k]}': got "
+                           f"{float(lim[k])!r}, expected a limit > 0")  # fmt: skip
     # the MJCF's limits are the cost's penalty only when [limits] actuators = "soft"
     lim_lo, lim_hi = _force_limits(model, holds, lim, problem.limits_actuators == "soft")
     return w, lim_lo, lim_hi
@@ -888,7 +922,12 @@ def _spline(problem: Problem, where: str, passive: bool = False
     why = ("the default for a tree with passive joints; " if problem.continuity is None
            and passive else "")  # fmt: skip
     m = problem.control_points
-    key = "spline.control_points"
+    # a file's spans, its control points derived (Problem.with_degree: solve --degree): the
+    # messages name the key the file gave
+    S = problem.spans
+    derived = (isinstance(S, int | np.integer) and 1 <= S <= MAX_CONTROL_POINTS
+               and m is not None and m == control_points_for(S, k, c))  # fmt: skip
+    key = "spline.spans" if derived else "spline.control_points"
     if m is None:
         key = "spline.spans"
         S = problem.spans
@@ -921,8 +960,8 @@ def _spline(problem: Problem, where: str, passive: bool = False
                                f"control points ({reason})")  # fmt: skip
         S_min = next(n for n in range(1, least + 1) if control_points_for(n, k, c) >= least)
         raise ProblemError(f"{where}: key '{key}': got {problem.spans}, which gives {m} control "
-                           f"points; expected at least {S_min} ({least} control points: "
-                           f"{reason})")  # fmt: skip
+                           f"points at degree {k}, continuity {c}; expected at least {S_min} "
+                           f"({least} control points: {reason})")  # fmt: skip
     # Checked here rather than in parse_problem: a sweep replaces control_points.
     if isinstance(m, int | np.integer) and m > MAX_CONTROL_POINTS:
         raise ProblemError(
@@ -932,6 +971,10 @@ def _spline(problem: Problem, where: str, passive: bool = False
             f"{where}: key '{key}': gives {m} control points, expected at most "
             f"{MAX_CONTROL_POINTS}"
         )  # fmt: skip
+    pps = problem.points_per_span  # said with the key here; gauss_legendre refuses it without
+    if isinstance(pps, int | np.integer) and not 1 <= pps <= MAX_POINTS_PER_SPAN:
+        raise ProblemError(f"{where}: key 'quadrature.points_per_span': got {pps}, expected an "
+                           f"integer in [1, {MAX_POINTS_PER_SPAN}]")  # fmt: skip
     try:
         spline = ClampedBSpline.uniform(m, k, problem.t_f, c)
         quad = gauss_legendre(spline, problem.points_per_span)
@@ -1314,6 +1357,71 @@ def _soft_notes(problem: Problem, model: Model, loop, coupled) -> list[str]:
     return out
 
 
+def _default(key: str):
+    """The :class:`Problem` field's default (the value of a key the file leaves out)."""
+    return Problem.__dataclass_fields__[key].default
+
+
+def _unused_notes(problem: Problem, model: Model, loop, coupled, limits,
+                  where: str) -> list[str]:  # fmt: skip
+    """Lines for keys given a value that has nothing to act on (as a solver's "option ctol
+    unused" note): ``[cost] range_weight`` without soft ranges (a tree, or a closed chain
+    whose dependent joints have none), ``[cost] limit_weight`` without soft force limits,
+    ``[limits] actuators``/``joints`` modes other than "hard" without any limit of their
+    kind, and a URDF's ``<limit effort>`` (not applied: :func:`urdf_effort_note`)."""
+    from lienewton.models.mjcf import urdf_effort_limits, urdf_effort_note
+
+    out = []
+    if problem.range_weight != _default("range_weight"):
+        ranges = None if loop is None else _soft_ranges(problem, model, loop, where)
+        if ranges is None:
+            why = ("the model is a tree (no closed chain), which has no range penalty"
+                   if loop is None else "no dependent joint of the closed chain has a soft "
+                   'range (an MJCF range with [limits] joints = "soft", or [bounds])')  # fmt: skip
+        else:
+            why = ""
+        if why:
+            out.append(f"[cost] range_weight = {problem.range_weight:g} is unused: {why}")
+    lim_lo, lim_hi = limits
+    soft = bool(np.isfinite(lim_lo).any() or np.isfinite(lim_hi).any())
+    if problem.limit_weight != _default("limit_weight") and not soft:
+        out.append(f"[cost] limit_weight = {problem.limit_weight:g} is unused: no force has a "
+                   "soft limit (no [cost] torque_limits, and no MJCF forcerange or ctrlrange "
+                   'with [limits] actuators = "soft")')  # fmt: skip
+    declared = any(np.isfinite(a.forcerange).any() or np.isfinite(a.ctrlrange).any()
+                   for a in model.actuators)  # fmt: skip
+    if problem.limits_actuators != "hard" and not declared:
+        out.append(f'[limits] actuators = "{problem.limits_actuators}" has nothing to act on: '
+                   "no actuator of the model declares a forcerange or ctrlrange")  # fmt: skip
+    if loop is not None:
+        dependent = [int(j) for j in loop.dependent]
+    else:
+        dependent = [] if coupled is None else [int(j) for j in coupled.dependent]
+    ranged = any(model.limited[j] for j in dependent)
+    if (problem.limits_joints != "hard" and not ranged
+            and not np.isfinite(model.velocity_limit).any()):  # fmt: skip
+        out.append(f'[limits] joints = "{problem.limits_joints}" has nothing to act on: the '
+                   "model has no dependent joint with an MJCF range (a coupling's follower, a "
+                   "closed chain's passive joint) and no URDF velocity limit")  # fmt: skip
+    efforts = {name: v for name, v in urdf_effort_limits(model.source, model.xml).items()
+               if name not in problem.force_limits and name not in problem.torque_limits}
+    if efforts and not model.actuators:
+        out.append(urdf_effort_note(efforts))
+    return out
+
+
+def _keyframe_notes(problem: Problem, model: Model) -> list[str]:
+    """Lines for a ``start``/``end`` keyframe's ``ctrl``, which the plan's forces replace."""
+    out = []
+    for key, name in (("start", problem.start_keyframe), ("end", problem.end_keyframe)):
+        for kname, _, _, ctrl in model.keyframe_states:
+            if kname == name and np.any(ctrl != 0):
+                shown = ", ".join(f"{float(v):.6g}" for v in ctrl)
+                out.append(f"{key} = {name!r}: the keyframe's ctrl [{shown}] is not used (the "
+                           "plan chooses the actuator forces; only its pose is used)")  # fmt: skip
+    return out
+
+
 PASSIVE_NODES = "passive joints"  # the name of the collocation points' node set
 
 
@@ -1574,3 +1682,32 @@ def _check_finite(obj, problem: Problem, where: str) -> None:
             "'terminal' and 'initial_guess', or the MJCF's masses and lengths, overflow "
             "floating point; expected values for which J is finite"
         )
+    if obj.infeasible or not math.isfinite(f0):
+        return
+    with np.errstate(all="ignore"):
+        g = np.asarray(obj.grad(obj.x0)[1], dtype=float)
+        top = float(np.max(np.abs(g), initial=0.0))
+    # A finite ∇J whose squares overflow (entries ~1e301) is fine: the solvers and the
+    # harness take scaled norms (solvers.tracker.safe_norm, BLAS nrm2).
+    if not math.isfinite(top):
+        raise ProblemError(
+            f"{where}: ∇J at the initial guess overflows (largest |entry| {top:.3g}; J is "
+            f"{f0:.3g}): {_gradient_scales(problem)} scale it past floating point's range; "
+            "expected smaller weights, for which ∇J is finite"
+        )
+
+
+def _gradient_scales(problem: Problem) -> str:
+    """The keys that scale ∇J, with their values: the likely cause of its overflow."""
+    keys = []
+    if problem.weights:
+        name, w = max(problem.weights.items(), key=lambda kv: abs(kv[1]))
+        keys.append(f"'cost.weights.{name}' ({w:.3g})")
+    if problem.torque_limits or problem.limits_actuators == "soft":
+        keys.append(f"'cost.limit_weight' ({problem.limit_weight:.3g})")
+    if problem.terminal is not None:
+        keys.append(f"'terminal' ({problem.terminal[0]:.3g}, {problem.terminal[1]:.3g})")
+    keys.append(f"'t_f' ({problem.t_f:.6g} s)")
+    if problem.external_torques:
+        keys.append("'external_torques'")
+    return "the keys " + ", ".join(keys)

@@ -85,13 +85,14 @@ class LinearCouplings:
     def __init__(self, model: Model, couplings: Sequence[Coupling] = (), independent=None):
         self.model = model
         n = model.n
-        where = f"model {model.name!r}"
+        where = model.source or f"model {model.name!r}"  # the file, when there is one
         self.couplings = tuple(c for c in couplings if c.active)
         labels = [_label(k, c) for k, c in enumerate(self.couplings)]
         for lab, c in zip(labels, self.couplings, strict=True):
             if not c.linear:
+                poly = [float(v) for v in np.asarray(c.poly, float)]  # no np.float64 reprs
                 raise ProblemError(
-                    f"{where}: {lab} has polycoef {list(np.asarray(c.poly, float))}: "
+                    f"{where}: {lab} has polycoef {poly}: "
                     "polynomial couplings beyond linear are not supported (expected "
                     "polycoef[2:] = 0)"
                 )

@@ -194,26 +194,10 @@ def urdf_velocity_limits(source: str | None, xml: str | None) -> dict[str, float
         ModelError: the URDF is not well-formed XML, or a ``velocity`` is not a finite
             number >= 0, naming the file and the joint.
     """
-    if source is not None:
-        path = Path(source)
-        if not (path.is_file() or path.suffix.lower() == ".urdf"):
-            return {}  # a name for messages only: nothing to read
-        try:
-            text = path.read_text(encoding="utf-8", errors="replace")
-        except OSError as e:
-            raise ModelError(f"{source}: cannot read the URDF's <limit velocity>: {e}") from None
-        if not (path.suffix.lower() == ".urdf" or _is_urdf_text(text)):
-            return {}
-        where = source
-    elif xml is not None and _is_urdf_text(xml):
-        text, where = xml, "<URDF string>"
-    else:
+    found = _urdf_root(source, xml, "velocity")
+    if found is None:
         return {}
-    try:
-        root = ElementTree.fromstring(text)
-    except ElementTree.ParseError as e:  # MuJoCo read it, but the limits would be lost
-        raise ModelError(f"{where}: not a well-formed URDF (XML): {e}; expected XML whose "
-                         "<limit velocity> can be read") from None  # fmt: skip
+    root, where = found
     out = {}
     for joint in root.findall("joint"):
         limit = joint.find("limit")
@@ -228,6 +212,58 @@ def urdf_velocity_limits(source: str | None, xml: str | None) -> dict[str, float
         if v > 0:
             out[name] = v
     return out
+
+
+def _urdf_root(source: str | None, xml: str | None, what: str):
+    """(the XML root, the name for messages) of a URDF file (``source``) or text (``xml``),
+    or None for MJCF; ``what`` (``"velocity"``) names the ``<limit>`` attribute read."""
+    if source is not None:
+        path = Path(source)
+        if not (path.is_file() or path.suffix.lower() == ".urdf"):
+            return None  # a name for messages only: nothing to read
+        try:
+            text = path.read_text(encoding="utf-8", errors="replace")
+        except OSError as e:
+            raise ModelError(f"{source}: cannot read the URDF's <limit {what}>: {e}") from None
+        if not (path.suffix.lower() == ".urdf" or _is_urdf_text(text)):
+            return None
+        where = source
+    elif xml is not None and _is_urdf_text(xml):
+        text, where = xml, "<URDF string>"
+    else:
+        return None
+    try:
+        return ElementTree.fromstring(text), where
+    except ElementTree.ParseError as e:  # MuJoCo read it, but the limits would be lost
+        raise ModelError(f"{where}: not a well-formed URDF (XML): {e}; expected XML whose "
+                         f"<limit {what}> can be read") from None  # fmt: skip
+
+
+def urdf_effort_limits(source: str | None, xml: str | None) -> dict[str, str]:
+    """joint name -> the ``<limit effort>`` text of a URDF file or text, as written; empty
+    for MJCF.  MuJoCo's URDF import applies a joint's effort to an actuator's forcerange
+    only, and a URDF has no actuators, so the plan does not apply it
+    (:func:`urdf_effort_note`)."""
+    try:
+        found = _urdf_root(source, xml, "effort")
+    except ModelError:  # the velocity reader names the malformed file when it loads
+        return {}
+    if found is None:
+        return {}
+    out = {}
+    for joint in found[0].findall("joint"):
+        limit, name = joint.find("limit"), joint.get("name")
+        if limit is not None and name is not None and limit.get("effort") is not None:
+            out[name] = limit.get("effort", "").strip()
+    return out
+
+
+def urdf_effort_note(efforts: dict[str, str]) -> str:
+    """The line saying a URDF's ``<limit effort>`` values are not applied (docs/limits.md)."""
+    listed = ", ".join(f"{name!r} effort {v}" for name, v in efforts.items())
+    return (f"the URDF's <limit effort> is not applied: {listed} (MuJoCo applies a URDF's "
+            "effort to actuators only, and a URDF has none; [limits.force] or [cost] "
+            "torque_limits sets a joint's torque limit)")
 
 
 def diagnose(source: str | os.PathLike, ignore: Sequence[str] = ()) -> list[Finding]:
@@ -400,6 +436,10 @@ def from_mjmodel(
         ModelError: the first :func:`diagnose` finding, or an unknown ``ignore`` value.
     """
     where = where or source or "<MJCF string>"
+    # before the loops below, which name their own elements ``name``
+    model_name = name or mj_name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or (
+        Path(source).stem if source else "model"
+    )
     ignored_set = check_ignore(ignore, where)
     raise_first(m, where, ignored_set)
     if m.njnt == 0:  # nothing to spline (a URDF of one link, fixed joints only: IndexError)
@@ -509,15 +549,17 @@ def from_mjmodel(
         (mj_name(m, mujoco.mjtObj.mjOBJ_KEY, k) or f"key{k}", np.array(m.key_qpos[k, qadr]))
         for k in range(m.nkey)
     )
+    keyframe_states = tuple(
+        (keyframes[k][0], np.array(m.key_qvel[k, dof], dtype=float),
+         np.array(m.key_act[k], dtype=float), np.array(m.key_ctrl[k], dtype=float))
+        for k in range(m.nkey)
+    )  # fmt: skip
     vmax = np.full(n, np.inf)
     if velocity_limits is None:
         velocity_limits = urdf_velocity_limits(source, xml)
     for name, v in velocity_limits.items():
         if name in names:
             vmax[names.index(name)] = float(v)
-    model_name = name or mj_name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or (
-        Path(source).stem if source else "model"
-    )
     return Model(
         joint_names=tuple(names),
         joint_types=tuple(types),
@@ -542,6 +584,7 @@ def from_mjmodel(
         couplings=tuple(couplings),
         ignored=tuple(ignored),
         keyframes=keyframes,
+        keyframe_states=keyframe_states,
         name=model_name,
         source=source,
         xml=xml,

@@ -232,6 +232,9 @@ class Model:
         sites: MuJoCo's sites, in MuJoCo's order (each on a body of ``bodies``).
         velocity_limit: (n,) the largest |q̇| of each joint, rad/s or m/s (a URDF's
             ``<limit velocity>``; MJCF has none), inf where none is declared.
+        keyframe_states: (name, (n,) qvel, (na,) act, (nu,) ctrl) of each keyframe, in the
+            order of ``keyframes``: what a keyframe sets besides the pose (a plan that
+            starts or ends at a keyframe starts and ends at rest).
     """
 
     joint_names: tuple[str, ...]
@@ -260,6 +263,7 @@ class Model:
     xml: str | None = None
     sites: tuple[Site, ...] = ()
     velocity_limit: np.ndarray | None = None
+    keyframe_states: tuple[tuple[str, np.ndarray, np.ndarray, np.ndarray], ...] = ()
     _children: tuple[tuple[int, ...], ...] = field(default=(), repr=False)
 
     def __post_init__(self) -> None:

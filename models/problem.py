@@ -46,8 +46,9 @@ marked):
     [cost]                        # optional; names actuators (or the joint a single
     weights = { elbow = 2.0 }     # actuator drives): w_k of ∫ Σ w_k f_k² dt, default 1
     torque_limits = { elbow = 50.0 }  # soft limits on the actuator force, N·m or N;
-                                  # default: the actuator's forcerange (and gain·ctrlrange
-                                  # for an actuator without bias)
+                                  # default none (actuators = "hard" makes forcerange and
+                                  # ctrlrange constraints); with [limits] actuators = "soft":
+                                  # forcerange (and gain·ctrlrange without bias)
     limit_weight = 100.0          # μ of the soft-limit penalty
     range_weight = 1e6            # closed chains: μ of the dependent joints' soft ranges
 
@@ -574,6 +575,11 @@ def _mjcf_path(o: _Origin, mjcf: Any) -> Path:
     if not mpath.is_absolute():
         base = (o.base or Path.cwd()).resolve()
         mpath = (base / mpath).resolve()
+        if mpath.is_dir():  # "." is the problem's folder itself, not outside it
+            raise ProblemError(
+                f"{o.where}: key 'mjcf': {mjcf!r} is a folder ({mpath}), not a model file; "
+                "expected an MJCF .xml or a URDF file"
+            )
         if base not in mpath.parents:
             raise ProblemError(
                 f"{o.where}: key 'mjcf': {mjcf!r} leaves the problem's folder {base}; "
@@ -795,6 +801,9 @@ def _create(o: _Origin, *, model, start, end, t_f, control_points, spans, degree
         raise check.error(where, "name", check.shown(name), "a string")
     ignore = check.strings(where, "ignore", [] if ignore is None else ignore,
                            'a list of names such as ["frictionloss"]')  # fmt: skip
+    if len(set(ignore)) != len(ignore):  # as a sweep axis's repeats are refused
+        raise ProblemError(f"{where}: key 'ignore': values repeat in {list(ignore)}, expected "
+                           'a list of distinct names such as ["frictionloss"]')  # fmt: skip
     poses = {}
     for key, v in (("start", start), ("end", end)):  # joint values, or an MJCF keyframe's name
         poses[key] = (v, {}) if isinstance(v, str) else (None, check.number_table(where, key, v))
@@ -837,8 +846,10 @@ def _create(o: _Origin, *, model, start, end, t_f, control_points, spans, degree
         degree=degree,
         fix_acceleration=fix_acc,
         points_per_span=num("quadrature.points_per_span", points_per_span, **count),
-        weights=jt("cost.weights", weights),
-        torque_limits=jt("cost.torque_limits", torque_limits),
+        weights=_positive_table(where, k("cost.weights"), jt("cost.weights", weights),
+                                "a weight > 0"),
+        torque_limits=_positive_table(where, k("cost.torque_limits"),
+                                      jt("cost.torque_limits", torque_limits), "a limit > 0"),
         range_weight=float(num("cost.range_weight", range_weight, positive=True)),
         limit_weight=float(num("cost.limit_weight", limit_weight, positive=True)),
         bounds=jt("bounds", bounds, pair=True),
@@ -856,6 +867,14 @@ def _create(o: _Origin, *, model, start, end, t_f, control_points, spans, degree
         mjb=mjb,
         **_limits(o, limits),
     )
+
+
+def _positive_table(where: str, key: str, values: dict[str, float], expected: str) -> dict:
+    """``values`` (name -> number), each > 0, refused by its key (``cost.weights.elbow``)."""
+    for name, v in values.items():
+        if not v > 0:
+            raise check.error(where, f"{key}.{name}", repr(v), expected)
+    return values
 
 
 def _section(where: str, data: dict, key: str) -> dict:

@@ -64,10 +64,12 @@ def shown(v: Any) -> str:
 
 
 def read_toml(path: str | os.PathLike, kind: str) -> dict[str, Any]:
-    """The parsed TOML file; ``kind`` ("problem", "sweep") names it in messages."""
+    """The parsed TOML file; ``kind`` ("problem", "sweep") names it in messages.  A UTF-8
+    byte-order mark at the start (Windows Notepad writes one) is dropped, as Python's
+    ``utf-8-sig`` codec does."""
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except tomllib.TOMLDecodeError as e:
         raise ProblemError(f"{path}: not valid TOML: {e}") from None
     except UnicodeDecodeError as e:  # a ValueError too: before the integer case below

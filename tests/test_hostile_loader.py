@@ -306,21 +306,33 @@ def _vel(tmp_path: Path, mode: str, extra: str = "") -> Path:
     return path
 
 
+EFFORT_NOTE = ("the URDF's <limit effort> is not applied: 'j1' effort 10 (MuJoCo applies a "
+               "URDF's effort to actuators only, and a URDF has none; [limits.force] or [cost] "
+               "torque_limits sets a joint's torque limit)")  # fmt: skip
+
+
+def _limit_notes(built) -> tuple[str, ...]:
+    """The notes besides the URDF effort's (tests/test_hostile_round4_loader.py), which
+    every build of VEL_URDF carries."""
+    assert built.notes[-1] == EFFORT_NOTE
+    return built.notes[:-1]
+
+
 def test_soft_joint_limits_say_which_velocity_limits_they_leave_out(tmp_path):
     soft = build(load_problem(_vel(tmp_path, "soft")))
-    assert soft.notes == (
+    assert _limit_notes(soft) == (
         "[limits] joints = \"soft\" leaves out the model's velocity limits of 'j1' ±0.5 rad/s "
         '(there is no velocity penalty; "hard" makes them rows, [limits.velocity] sets one)',
     )
     assert soft.objective.constraints is None  # the semantics kept: no velocity row
     off = build(load_problem(_vel(tmp_path, "off")))
     hard = build(load_problem(_vel(tmp_path, "hard")))
-    assert off.notes == hard.notes == ()
+    assert _limit_notes(off) == _limit_notes(hard) == ()
     labels = [lab for rows, _ in hard.objective.constraints.node_rows for lab in rows.labels]
     assert labels == ["joint 'j1' velocity in [-0.5, 0.5] rad/s"]
     # a [limits.velocity] entry replaces the URDF's: nothing left out, no note
     given = build(load_problem(_vel(tmp_path, "soft", "[limits.velocity]\nj1 = 60.0\n")))
-    assert given.notes == ()
+    assert _limit_notes(given) == ()
 
 
 COUPLED = """<mujoco model="cpl">

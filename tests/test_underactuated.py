@@ -150,7 +150,8 @@ def test_counts_that_over_determine_the_motion_are_refused(tmp_path, spline, col
         (lambda d: d["spline"].update(spans=0), r"key 'spline.spans'"),
         # one C1 span has 4 control points, the fixed ends need 5
         (lambda d: d["spline"].update(spans=1), r"key 'spline.spans': got 1, which gives 4 "
-                                                r"control points; expected at least 2 \(5 "
+                                                r"control points at degree 3, continuity 1; "
+                                                r"expected at least 2 \(5 "
                                                 r"control points: 2 fixed at the start, 2 at "
                                                 r"the end, and one free\)$"),
         (lambda d: d.update(collocation={"points": 2}), r"unknown key 'points' in \[collocation\]"),

@@ -37,7 +37,7 @@ import numpy as np
 
 from lienewton import models
 from lienewton.harness import output
-from lienewton.harness.cli.common import ERROR_EXIT, UsageError, arg, command
+from lienewton.harness.cli.common import ERROR_EXIT, UsageError, arg, command, split_names
 from lienewton.models import problem as problems
 from lienewton.models.errors import ModelError
 
@@ -403,11 +403,17 @@ def describe(path: str, ignore: Sequence[str] = ()) -> ModelInfo:
             info.unsupported = [_finding_from_error(str(e), str(p))]
     else:
         info.ignored = list(getattr(model, "ignored", ()))
+        efforts = mjcf.urdf_effort_limits(str(p), None)
+        if efforts and not model.actuators:  # as solve's note (build._unused_notes)
+            info.ignored.append(mjcf.urdf_effort_note(efforts))
         from lienewton.dynamics.build import model_actuation  # issue 24: passive joints
 
         act = model_actuation(model)
         info.actuation = "" if act is None else act.verdict()
         info.coupled, info.coupled_note = coupled_rows(model)
+        if info.coupled_note:  # build refuses the model with this message: not usable
+            reason = info.coupled_note.removeprefix(f"{p}: ")
+            info.actuation = f"not usable: the couplings cannot be split: {reason}"
     return info
 
 
@@ -542,7 +548,7 @@ def _problem_model(path: Path) -> str:
     import tomllib
 
     try:
-        model = tomllib.loads(path.read_text(encoding="utf-8")).get("mjcf")
+        model = tomllib.loads(path.read_text(encoding="utf-8-sig")).get("mjcf")
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         model = None
     if not isinstance(model, str):
@@ -595,7 +601,7 @@ def _bundled_list() -> int:
 )  # fmt: skip
 def _info(args: argparse.Namespace) -> int:
     """Describe ``args.model`` (exit 0 usable, 2 not) or list the bundled models."""
-    ignore = [w.strip() for item in args.ignore for w in item.split(",") if w.strip()]
+    ignore = [w for item in args.ignore for w in split_names("--ignore", item)]
     if args.model is None:
         if ignore or args.json:
             raise UsageError("--ignore and --json need a MODEL file")
