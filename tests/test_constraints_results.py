@@ -96,6 +96,8 @@ def test_sweep_rows_and_iterations_carry_the_constraint_columns(tmp_path, constr
     row = {c: None for c in store.COLUMNS} | cols | {
         "run_id": "two_link|newton|m9|k3|q10|s0", "problem": "two_link", "solver": "newton",
         "status": "converged", "converged": True, "message": "ok", "stationary": True,
+        # a stationary row's own figures (the reader checks them against its verdict)
+        "cost": result.fun, "stationarity": 0.0, "stationarity_tol": 1e-2,
     }  # fmt: skip
     path = tmp_path / "results.csv"
     path.write_text(",".join(store.COLUMNS) + "\n" + store.format_row(row))

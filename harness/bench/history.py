@@ -27,7 +27,8 @@ taken as a reference that nothing could worsen), a ratio without a baseline, an 
 expected, with exit 2.
 
 Exit codes: 0 no ratio of the latest run worsened, 1 one did (older marked rows are
-history and do not fail), 2 a usage error (no stored runs, unreadable or malformed JSON).
+history and do not fail), 2 a usage error (no stored runs, stored runs none of which
+carries a ratio, unreadable or malformed JSON).
 """
 
 from __future__ import annotations
@@ -176,11 +177,13 @@ def parse_run(path: Path, data: dict) -> Run | None:
 
 
 def load_runs(folder: Path) -> list[Run]:
-    """Every stored run under ``folder`` with at least one ratio, oldest first.
+    """Every stored run under ``folder`` with at least one ratio, oldest first (never
+    empty: a gate must not pass on nothing).
 
     Raises:
-        HistoryError: the folder holds no stored runs, or a file is not a pytest-benchmark
-            JSON (naming the file, the entry and what was expected: :func:`parse_run`).
+        HistoryError: the folder holds no stored runs, or runs of which none carries a
+            ratio, or a file is not a pytest-benchmark JSON (naming the file, the entry and
+            what was expected: :func:`parse_run`).
     """
     paths = sorted(p for p in folder.glob("*/[0-9][0-9][0-9][0-9]_*.json") if p.is_file())
     if not folder.is_dir() or not paths:
@@ -189,6 +192,13 @@ def load_runs(folder: Path) -> list[Run]:
             "`python -m pytest tests/bench --benchmark-only --benchmark-autosave`), found none"
         )
     runs = [r for r in (parse_run(p, _read(p)) for p in paths) if r is not None]
+    if not runs:  # a gate must not pass on nothing
+        raise HistoryError(
+            f"{folder}: {len(paths)} stored run{'s' if len(paths) != 1 else ''} but none "
+            "carried a ratio (extra_info 'ratio' and 'baseline', which tests/bench stores); "
+            "expected at least one run of `python -m pytest tests/bench --benchmark-only "
+            "--benchmark-autosave`, so that there is a ratio to judge"
+        )
     # file numbers restart in every machine folder; the run's date orders them all
     runs.sort(key=lambda r: (r.datetime, str(r.path)))
     return runs

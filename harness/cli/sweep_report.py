@@ -3,7 +3,10 @@
 Writes the profiles, ``summary.md`` and plots of a finished or interrupted sweep beside
 its results CSV (see :mod:`lienewton.harness.sweep.profiles`), and with ``--recording`` rebuilds
 its rerun recording from the CSVs.  Exit codes: 0 written; 2 a user error (no such
-CSV, not a sweep's CSV, no runs yet).
+CSV, not a sweep's CSV, no runs yet, a row whose cells contradict each other or a run with
+two rows, each named by file and line).  CSVs with CRLF line ends (re-saved by a
+spreadsheet or Python's ``csv.writer``) are read as the LF ones the sweep writes
+(:mod:`lienewton.harness.sweep.store`; ``sweep --resume`` refuses them).
 """
 
 from __future__ import annotations

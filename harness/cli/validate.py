@@ -12,9 +12,12 @@ points as one parameter), never by slicing the control points.
 
 A record is told from a problem by :func:`_is_record`: a ``.json`` suffix in any case, else
 a regular file whose first character is ``{`` (a JSON object: a TOML file cannot start
-so); a file that is neither is refused naming both.  A record whose run did not converge
-is replayed (the verdict is on the plan as recorded, not an optimum) but exits 1, as
-``solve`` did and as ``validate PROBLEM`` does for a solve that does not converge.
+so); a file that is neither is refused naming both.  A record whose run did not converge,
+or whose method's claim of convergence the harness's own check did not confirm (its
+``stationarity.stationary`` false: the residual and threshold are named), is replayed
+(the verdict is on the plan as recorded, not an optimum) but exits 1 with
+``plan_converged`` false in ``--json``, as ``validate PROBLEM`` does for a solve that does
+not converge (:attr:`~lienewton.harness.validation.record.Record.not_converged`).
 ``--window`` must be at least one replay step (checked before anything when ``--timestep``
 is given, else once the step is chosen, before any replay)."""
 

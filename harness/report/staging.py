@@ -25,9 +25,13 @@ exists (another OS, a file system without it), the swap is two renames (old away
 and a kill between them leaves the folder missing, with both versions whole under their
 temporary names; :func:`exchange` says which path was taken.
 
-``--force`` deletes only files the command wrote: those the old folder's manifest lists.
-A file in the way that no manifest lists (``results.csv`` written by hand, or by a version
-before manifests) is refused before any work starts (:func:`check_target`), naming it.
+``--force`` deletes only files the command wrote: those the old folder's manifest lists
+whose content is still what it wrote (a regular file whose SHA-256 is the manifest's).  A
+file in the way that no manifest lists (``results.csv`` written by hand, or by a version
+before manifests) is refused before any work starts (:func:`check_target`), naming it; so
+is a listed entry that is no longer what the report wrote (:func:`changed`: edited since,
+replaced by a folder or a link, or listed by a forged manifest with another hash), again
+at :meth:`Staging.commit` before anything changes, since the user may edit it meanwhile.
 
 Paths: the folder is resolved first (:func:`target_of`: ``..`` and symbolic links taken
 as the OS takes them), so ``--out a/../dd`` writes ``dd`` and creates no stray ``a``; the
@@ -73,8 +77,9 @@ def target_of(folder: str | os.PathLike) -> Path:
     return Path(folder).resolve()
 
 
-def listed(folder: Path) -> set[str] | None:
-    """The file names the folder's manifest lists, or None without a valid manifest."""
+def _manifest(folder: Path) -> dict[str, object] | None:
+    """name → SHA-256 (as given: checked by :func:`changed`) of the files the folder's
+    manifest lists, or None without a valid manifest."""
     try:
         data = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError):
@@ -84,7 +89,51 @@ def listed(folder: Path) -> set[str] | None:
     files = data.get("files")
     if not isinstance(files, dict):
         return None
-    return {n for n in files if isinstance(n, str) and "/" not in n and n not in (".", "..")}
+    return {n: h for n, h in files.items()
+            if isinstance(n, str) and "/" not in n and n not in (".", "..", MANIFEST)}  # fmt: skip
+
+
+def listed(folder: Path) -> set[str] | None:
+    """The file names the folder's manifest lists, or None without a valid manifest."""
+    files = _manifest(folder)
+    return None if files is None else set(files)
+
+
+def changed(folder: Path) -> list[str]:
+    """The entries of ``folder`` that its manifest lists but that are not what the report
+    wrote: not a regular file (a folder, a symbolic link) or a file whose SHA-256 is not the
+    manifest's (edited since; a forged manifest's); sorted.  A listed name that is absent
+    is not among them (nothing to delete)."""
+    files = _manifest(folder) or {}
+    out = []
+    for name, digest in sorted(files.items()):
+        entry = folder / name
+        if not (entry.exists() or entry.is_symlink()):
+            continue
+        if entry.is_symlink() or not entry.is_file():
+            out.append(name)
+            continue
+        try:
+            same = _sha256(entry) == digest
+        except OSError:
+            same = False
+        if not same:
+            out.append(name)
+    return out
+
+
+def _check_unchanged(folder: Path) -> None:
+    """ReportFolderError naming the first listed entry that is not what the report wrote
+    (:func:`changed`): ``--force`` would delete the user's content."""
+    bad = changed(folder)
+    if bad:
+        more = f" (and {len(bad) - 1} more: {', '.join(bad[1:])})" if len(bad) > 1 else ""
+        raise ReportFolderError(
+            f"report folder {folder}: {bad[0]}{more} changed since the report wrote it (not "
+            f"the SHA-256 its {MANIFEST} lists); --force deletes only the files the command "
+            "wrote, and the folder is left as it was: move it or delete it yourself, or "
+            "choose another --out"
+        )
 
 
 def _probe(folder: Path) -> None:
@@ -130,7 +179,8 @@ def check_target(folder: Path, force: bool, fixed: Iterable[str]) -> None:
     Raises:
         ReportExistsError: it exists and ``force`` is false.
         ReportFolderError: not a folder, the working directory or above it, files in the
-            way that no manifest lists, or not writable.
+            way that no manifest lists, listed files changed since the report wrote them
+            (:func:`changed`), or not writable.
     """
     check_exists(folder, force)
     cwd = Path.cwd().resolve()
@@ -151,6 +201,7 @@ def check_target(folder: Path, force: bool, fixed: Iterable[str]) -> None:
                 "(written by hand, or by a version before manifests); --force replaces only "
                 "files the command wrote: move them, or choose another --out"
             )
+        _check_unchanged(folder)
     _probe(folder)
 
 
@@ -302,6 +353,7 @@ class Staging:
         """Carry the old folder's unlisted entries over, write the manifest, swap."""
         names = list(names)
         if self.target.is_dir():
+            _check_unchanged(self.target)  # edited while this report ran: still refused
             ours = listed(self.target) or set()
             for e in sorted(self.target.iterdir()):
                 if e.name in ours or e.name == MANIFEST:

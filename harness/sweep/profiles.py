@@ -123,23 +123,40 @@ def solver_order(names) -> list[str]:
     return sorted(set(names), key=lambda s: (known.index(s) if s in known else len(known), s))
 
 
-def complete(results):
+def check_unique(results, source: str | Path = "the results") -> None:
+    """One row per (instance, solver) pair.
+
+    Raises:
+        SweepError: ``"<source>: line <n>: run '<id>' has more than one row (also line
+            <m>); …"``, the lines as in the file (the header is line 1) when ``results`` is
+            a frame as :func:`~lienewton.harness.sweep.store.read_results` returns it.
+    """
+    columns = list(INSTANCE) + ["solver"]
+    dup = results.duplicated(columns)
+    if not dup.any():
+        return
+    i = int(np.flatnonzero(dup.to_numpy())[0])
+    keys = list(results[columns].itertuples(index=False, name=None))
+    j = keys.index(keys[i])  # the first row of that run
+    raise SweepError(
+        f"{source}: line {i + 2}: run {results['run_id'].iloc[i]!r} has more than one row "
+        f"(also line {j + 2}); expected one row per run (rows of two different sweeps?)"
+    )
+
+
+def complete(results, source: str | Path = "the results"):
     """(rows of complete instances, number of incomplete instances, solvers in order).
 
     Solvers are in the order of :data:`lienewton.solvers.METHODS`, others after them by name (not
     in row order, which is completion order); an instance is complete if every solver
-    has a row for it.
+    has a row for it.  ``source`` names the results in an error (its file).
 
     Raises:
-        SweepError: a (instance, solver) pair has two rows (not a sweep's results).
+        SweepError: a (instance, solver) pair has two rows (not a sweep's results):
+            :func:`check_unique`.
     """
     solvers = solver_order(results["solver"])
-    dup = results.duplicated(list(INSTANCE) + ["solver"])
-    if dup.any():
-        raise SweepError(
-            f"results: run {results.loc[dup, 'run_id'].iloc[0]!r} has more than one row; "
-            "expected one row per run (rows of two different sweeps?)"
-        )
+    check_unique(results, source)
     counts = results.groupby(list(INSTANCE), sort=False)["solver"].transform("size")
     full = counts == len(solvers)
     incomplete = results.loc[~full, list(INSTANCE)].drop_duplicates()
@@ -516,6 +533,7 @@ def write_report(results_csv: str | Path, iterations_csv: str | Path | None = No
     results = read_results(results_csv)
     if results.empty:
         raise SweepError(f"{results_csv}: no runs yet; expected at least one results row")
+    check_unique(results, results_csv)  # named by its file, before anything is written
     iterations = read_iterations(iterations_csv)
     check_iterations(results, iterations, results_csv, iterations_csv)  # the same sweep's
     name = name or results_csv.resolve().parent.name

@@ -19,7 +19,21 @@ iterations, ‖λ‖∞; 0.0, 0 and 0.0 without constraints).  A results file wr
 these three columns existed (:data:`LEGACY_COLUMNS`) is still read, with those values.
 Timing columns, and only they, end in ``_s`` (:data:`TIMING_COLUMNS`); everything else is
 deterministic: the same sweep gives the same rows whichever way it is executed.
-:func:`read_results` reads the file back, ignoring a torn last line.
+:func:`read_results` reads the file back, ignoring a torn last line, and checks each row
+against the rules the writer keeps (:func:`check_rows`): ``converged`` is True exactly when
+``status`` is ``converged`` (the writer takes both from one ``Result``, whose ``success`` is
+derived from its status; an error row is ``error`` and False), an error row is not
+``stationary``, and a ``stationary`` row has a finite ``stationarity`` at most its
+``stationarity_tol`` and a finite ``cost`` (the harness measured a finite J there).  A row
+that claims ``converged`` without being ``stationary`` (a plugin whose claim the harness
+does not confirm) is a legitimate row, kept, whatever its cost.
+
+Line ends: the writer writes LF.  The reader (``sweep-report``, the recording) also reads
+a file with CRLF line ends, as a spreadsheet or Python's ``csv.writer`` re-saves it: a
+header ending in CRLF makes every CRLF an LF before parsing (a cell never holds a CR:
+messages are one line, :func:`~lienewton.harness.sweep.spec.one_line`).  ``sweep
+--resume`` refuses such a file naming "CRLF line endings": it appends LF lines and cuts a
+torn last line at the last LF, which would leave a file of mixed line ends.
 
 Iterations: every run's history, ``nit + 1`` rows a run (iteration 0 is the start; an
 error row has none), columns :data:`ITERATION_COLUMNS`: ``J`` and ``grad_norm`` (the
@@ -158,9 +172,31 @@ def _complete_prefix(data: bytes) -> int:
 RESUME_HINT = "; give `lienewton sweep` another --out, or --force to start it anew"
 
 
+def _crlf(data: bytes) -> bool:
+    """The file's first line ends in CRLF (re-saved by a spreadsheet or ``csv.writer``)."""
+    end = data.find(b"\n")
+    return end > 0 and data[end - 1 : end] == b"\r"
+
+
+def _lf(data: bytes) -> bytes:
+    """``data`` with CRLF line ends made LF when its header ends in CRLF (module docstring:
+    the reader accepts both), else unchanged."""
+    return data.replace(b"\r\n", b"\n") if _crlf(data) else data
+
+
+def _crlf_error(path: Path, hint: str) -> SweepError:
+    return SweepError(
+        f"{path}: CRLF line endings (re-saved by a spreadsheet or csv.writer?); --resume "
+        "appends the sweep's LF lines and needs the LF line ends it wrote (sweep-report "
+        f"reads either): convert the file back, e.g. with dos2unix{hint}"
+    )
+
+
 def _check_header(path: Path, data: bytes, columns: Sequence[str] = COLUMNS,
                   hint: str = "") -> None:  # fmt: skip
     first = data[: data.find(b"\n") + 1]
+    if first != _header(columns) and first.replace(b"\r\n", b"\n") == _header(columns):
+        raise _crlf_error(path, hint)  # the header as expected but for its line end
     if first != _header(columns):
         got = first.decode(errors="replace").strip()
         raise SweepError(
@@ -179,8 +215,62 @@ def read_results(path: str | os.PathLike):
     Raises:
         SweepError: the file is not a sweep CSV.
     """
-    return _read_current_or_legacy(path, COLUMNS, LEGACY_COLUMNS, ADDED_COLUMNS,
-                                   _READ_DTYPES, "sweep CSV")
+    frame = _read_current_or_legacy(path, COLUMNS, LEGACY_COLUMNS, ADDED_COLUMNS,
+                                    _READ_DTYPES, "sweep CSV")
+    check_rows(Path(path), frame)
+    return frame
+
+
+def _row_error(path: Path, frame, bad, column: str, expected: str) -> SweepError:
+    """The error naming the first row of ``bad`` (a bool mask): file, line, column."""
+    i = int(np.flatnonzero(np.asarray(bad, dtype=bool))[0])
+    got, status = bool(frame[column].iloc[i]), str(frame["status"].iloc[i])
+    return SweepError(f"{path}: line {i + 2}: column {column!r}: got {got} with status "
+                      f"{status!r}, expected {expected}")  # fmt: skip
+
+
+def check_rows(path: Path, frame) -> None:
+    """Each results row against the rules the writer keeps (module docstring): the cells
+    are already checked one by one (:func:`_typed`); these rules tie cells of a row.
+
+    Raises:
+        SweepError: ``"<file>: line <n>: column '<c>': got …, expected …"``.
+    """
+    if frame.empty:
+        return
+    status = frame["status"].astype(str).to_numpy()
+    converged = frame["converged"].to_numpy(dtype=bool)
+    claimed = status == "converged"
+    bad = converged != claimed
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise _row_error(path, frame, bad, "converged",
+                         f"{not converged[i]} (a run has converged exactly when its status "
+                         "is 'converged')")  # fmt: skip
+    stationary = frame["stationary"].to_numpy(dtype=bool)
+    bad = stationary & (status == ERROR_STATUS)
+    if bad.any():
+        raise _row_error(path, frame, bad, "stationary",
+                         "False (an error row has no point to measure)")  # fmt: skip
+    r = frame["stationarity"].to_numpy(dtype=float)
+    tol = frame["stationarity_tol"].to_numpy(dtype=float)
+    with np.errstate(invalid="ignore"):
+        bad = stationary & ~(np.isfinite(r) & (r <= tol))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise SweepError(
+            f"{path}: line {i + 2}: column 'stationarity': got {float(r[i])!r} on a "
+            "stationary row, expected a finite number at most its stationarity_tol "
+            f"{float(tol[i])!r} (the harness's verdict is that test)"
+        )
+    cost = frame["cost"].to_numpy(dtype=float)
+    bad = stationary & ~np.isfinite(cost)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise SweepError(
+            f"{path}: line {i + 2}: column 'cost': got {float(cost[i])!r} on a stationary row, "
+            "expected a finite number (the harness measured a finite J at that run's point)"
+        )
 
 
 class ResultsFile:
@@ -295,7 +385,7 @@ def _read_current_or_legacy(path, columns, legacy, added: dict, dtypes: dict, wh
             first = f.readline()
     except OSError:
         first = b""
-    if first != _header(legacy):
+    if first.replace(b"\r\n", b"\n") != _header(legacy):  # CRLF is read too (_lf)
         return _read_csv(path, columns, dtypes, what)
     frame = _read_csv(path, legacy, {c: dtypes[c] for c in legacy}, what)
     for c, v in added.items():
@@ -385,7 +475,7 @@ def _read_csv(path: str | os.PathLike, columns, dtypes: dict, what: str):
         data = path.read_bytes()
     except OSError as e:
         raise SweepError(f"{path}: cannot read the {what}: {e.strerror or e}") from None
-    data = data[: _complete_prefix(data)]
+    data = _lf(data[: _complete_prefix(data)])  # CRLF line ends read as LF
     if not data:
         return pd.DataFrame(columns=list(columns)).astype(dtypes)
     _check_header(path, data, columns)
@@ -463,6 +553,8 @@ class IterationsFile:
         if resume and path.exists() and path.stat().st_size > 0:
             data = path.read_bytes()
             cut = _complete_prefix(data)
+            if _crlf(data):  # the reader reads it, but the rewrite below keeps LF only
+                raise _crlf_error(path, RESUME_HINT)
             try:
                 frame = read_iterations(path)
             except SweepError as e:  # refused on --resume: name the sweep's remedy

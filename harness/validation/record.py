@@ -7,7 +7,9 @@ refused with one :class:`RecordError` line ``"<record>: key '<key>': got …, ex
 before any later step (and before any replay) starts:
 
 1. the file: a regular file of at most :data:`MAX_BYTES`, UTF-8, strict JSON (no
-   ``NaN``/``Infinity`` tokens, which the writer never emits), nested at most
+   ``NaN``/``Infinity`` tokens, which the writer never emits; no key repeated within one
+   object, at any depth, refused by its path: ``json`` would keep the last value and
+   drop the first without a word), nested at most
    :data:`MAX_DEPTH` deep (a file nested deeper than the C parser's guard, about 1000
    levels, is refused from its RecursionError; the depth of the rest is measured without
    recursion);
@@ -23,12 +25,20 @@ before any later step (and before any replay) starts:
    ``converged`` true exactly when it is ``"converged"``), ``iterations`` (an integer ≥ 0),
    ``solver`` (a name), a ``refinement``'s ``converged`` and ``status`` likewise; and
    ``weights`` (finite numbers), ``units``, ``passive_joints`` (strings) and ``fixed`` (d rows
-   of m bools).  A number is finite within a float's range: JSON allows an integer of any
-   size (1 followed by 400 zeros), which is refused by key, not left to overflow;
+   of m bools); the harness's ``stationarity`` block, when present (``solve --json``
+   writes it: :mod:`lienewton.harness.validation.stationarity`), an object of exactly its
+   seven keys: ``residual``, ``violation`` and ``complementarity`` finite numbers >= 0 or
+   null (a non-finite measure is written as null), ``threshold`` and ``ctol`` finite
+   numbers >= 0, ``multipliers`` one of ``""``, ``"method"``, ``"least_squares"``, and
+   ``stationary`` a bool that agrees with them (true exactly when the residual is at most
+   the threshold and the violation and complementarity at most ctol).  A number is finite
+   within a float's range: JSON allows an integer of any size (1 followed by 400 zeros),
+   which is refused by key, not left to overflow;
 3. the files: ``problem_file`` and ``mjcf`` must be absolute paths (so a record validates
-   from any folder), their contents must still hash to ``problem_sha256`` and
-   ``mjcf_sha256`` (a changed file is refused, never silently replaced by another of the
-   same name), and the problem must still name that model file;
+   from any folder), their contents must hash to ``problem_sha256`` and ``mjcf_sha256``
+   (a file whose content is not the one the record was made from, edited since or another
+   file named in an edited record, is refused, never silently used in its place), and the
+   problem must still name that model file;
 4. the plan against the problem rebuilt at the record's spline size (m and the degree are
    the record's: ``solve --control-points/--degree/--refine`` change them): the quadrature
    (points per span, rule and keys), the problem's name, the joint names, t_f (relative
@@ -40,11 +50,16 @@ before any later step (and before any replay) starts:
 5. J recomputed from the record's control points against its ``cost``, within
    :data:`COST_RTOL` relative.
 
-A record whose run did not converge (``converged`` false, or a refinement that did not) is
-a valid record of a plan that is not an optimum: :attr:`Record.not_converged` says so, and
-``validate`` replays it but exits 1 (harness/cli/validate.py), as ``solve`` did.  The other
-keys (``message``, ``grad_norm``, timings, ``evaluations``, ``settings``, ``starts``,
-``stationarity``) describe the run, cannot be recomputed without it, and are not read.
+A record whose run did not converge (``converged`` false, or a refinement that did not),
+or whose method claimed convergence that the harness's own check did not confirm
+(``stationarity.stationary`` false: the residual above its threshold, or with constraints
+the violation or complementarity above ctol), is a valid record of a plan that is not an
+optimum: :attr:`Record.not_converged` says so (naming the harness's residual and
+threshold), and ``validate`` replays it but exits 1 with ``plan_converged`` false
+(harness/cli/validate.py).  A record without ``stationarity`` (written before the harness
+measured it) is judged on ``converged`` alone.  The other keys (``message``,
+``grad_norm``, timings, ``evaluations``, ``settings``, ``starts``) describe the run,
+cannot be recomputed without it, and are not read.
 
 Tolerances: the writer stores every float with 17 significant digits, so the record's
 numbers are bit-identical to the solve's; what can differ on another machine is only the
@@ -135,17 +150,33 @@ class Record:
     units: tuple[str, ...]
     passive_joints: tuple[str, ...]
     fixed: np.ndarray
+    stationarity: dict[str, Any] | None = None
 
     @property
     def not_converged(self) -> str | None:
         """Why the recorded run is not an optimum, one clause (``"newton did not converge
-        (max_iter, 3 iterations)"``), or None when it converged (a refinement too)."""
+        (max_iter, 3 iterations)"``, or a claim the harness's check did not confirm), or
+        None when it converged (a refinement too) and the harness found it stationary."""
         if not self.converged:
             return (f"{self.solver} did not converge ({self.status}, {self.iterations} "
                     "iterations)")  # fmt: skip
         if self.refinement is not None and not self.refinement[0]:
             return f"its refinement did not converge ({self.refinement[1]})"
+        st = self.stationarity
+        if st is not None and not st["stationary"]:
+            text = (f"{self.solver} claims converged, but the harness check found it NOT "
+                    f"stationary: residual ‖pg‖ {_shown(st['residual'])} (threshold "
+                    f"{st['threshold']:.3g})")  # fmt: skip
+            if st["multipliers"]:
+                text += (f", violation {_shown(st['violation'])}, complementarity "
+                         f"{_shown(st['complementarity'])} (ctol {st['ctol']:g})")  # fmt: skip
+            return text
         return None
+
+
+def _shown(v: float | None) -> str:
+    """A measure of the stationarity block: null (not finite when measured) as "not finite"."""
+    return "not finite" if v is None else f"{v:.3e}"
 
 
 def _error(path: Path, key: str, got: Any, expected: str) -> RecordError:
@@ -168,6 +199,47 @@ def _depth(data: Any) -> int:
             items = value.values() if isinstance(value, dict) else value
             todo.extend((v, depth + 1) for v in items if isinstance(v, dict | list))
     return deepest
+
+
+class _Repeated(dict):
+    """A parsed JSON object in which a key was given more than once (:func:`_pairs`)."""
+
+    repeated: tuple[str, ...] = ()
+
+
+def _pairs(pairs: list[tuple[str, Any]]) -> dict:
+    """``json``'s object hook: the object, marked when a key repeats (json itself keeps the
+    last value and drops the others without a word); the path is found afterwards
+    (:func:`_repeated_key`), since the hook does not know where the object is."""
+    out: dict[str, Any] = {}
+    repeated = []
+    for key, value in pairs:
+        if key in out and key not in repeated:
+            repeated.append(key)
+        out[key] = value
+    if not repeated:
+        return out
+    marked = _Repeated(out)
+    marked.repeated = tuple(repeated)
+    return marked
+
+
+def _repeated_key(data: Any) -> str | None:
+    """The path (``cost``, ``refinement.status``, ``starts.runs[0].cost``) of the first key,
+    in document order, repeated within its object; None when none is (iterative)."""
+    todo = [(data, "")]
+    while todo:
+        value, where = todo.pop()
+        if isinstance(value, _Repeated):
+            return f"{where}.{value.repeated[0]}" if where else value.repeated[0]
+        if isinstance(value, dict):
+            items = [(v, f"{where}.{k}" if where else k) for k, v in value.items()]
+        elif isinstance(value, list):
+            items = [(v, f"{where}[{i}]") for i, v in enumerate(value)]
+        else:
+            continue
+        todo.extend(reversed(items))
+    return None
 
 
 def _no_constants(token: str):
@@ -195,7 +267,7 @@ def read_record(path: str | Path) -> dict[str, Any]:
         raise RecordError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start}); expected "
                           "a `solve --json` record") from None  # fmt: skip
     try:
-        data = json.loads(text, parse_constant=_no_constants)
+        data = json.loads(text, parse_constant=_no_constants, object_pairs_hook=_pairs)
     except ValueError as e:
         raise RecordError(f"{path}: not a JSON solve record: {e}") from None
     except RecursionError:  # the C parser's own guard, deeper than about 1000 levels
@@ -205,6 +277,11 @@ def read_record(path: str | Path) -> dict[str, Any]:
     if depth > MAX_DEPTH:
         raise RecordError(f"{path}: JSON nested {depth} deep; expected a solve record "
                           f"(at most {MAX_DEPTH} deep)")  # fmt: skip
+    repeated = _repeated_key(data)
+    if repeated is not None:
+        raise RecordError(f"{path}: key {repeated!r}: given more than once in one object; "
+                          "expected each key once (JSON would keep the last value and drop "
+                          "the others: an edited record?)")  # fmt: skip
     if not isinstance(data, dict):
         raise RecordError(f"{path}: the JSON is a {type(data).__name__}; expected an object "
                           "(a `solve --json` record)")  # fmt: skip
@@ -358,6 +435,9 @@ def check_record(path: str | Path, data: dict[str, Any]) -> Record:
     problem = _get(path, data, "problem")
     if not isinstance(problem, str):
         raise _error(path, "problem", problem, "the problem's name")
+    stationarity = None
+    if "stationarity" in data:  # the harness's own check at the plan (solve writes it)
+        stationarity = _stationarity(path, data["stationarity"])
     fixed = _get(path, data, "fixed")
     if not (isinstance(fixed, list) and len(fixed) == len(names) and all(
             isinstance(r, list) and len(r) == m and all(isinstance(b, bool) for b in r)
@@ -389,7 +469,62 @@ def check_record(path: str | Path, data: dict[str, Any]) -> Record:
         passive_joints=_strings(path, "passive_joints", _get(path, data, "passive_joints"),
                                 None),  # fmt: skip
         fixed=np.array(fixed, dtype=bool),
+        stationarity=stationarity,
     )
+
+
+STATIONARITY_KEYS = ("residual", "violation", "complementarity", "multipliers", "threshold",
+                     "ctol", "stationary")  # Stationarity.to_json(), in its order
+MULTIPLIER_SOURCES = ("", "method", "least_squares")
+
+
+def _stationarity(path: Path, block: Any) -> dict[str, Any]:
+    """The record's ``stationarity`` block (the harness's measure, Stationarity.to_json),
+    checked for type and shape, and its verdict against its own numbers (module docstring,
+    step 2)."""
+    if not isinstance(block, dict):
+        raise _error(path, "stationarity", block,
+                     f"an object with the keys {', '.join(STATIONARITY_KEYS)}")  # fmt: skip
+    for key in STATIONARITY_KEYS:
+        if key not in block:
+            raise RecordError(f"{path}: missing key 'stationarity.{key}'; expected the "
+                              "harness's measure as `solve --json` writes it")  # fmt: skip
+    extra = sorted(set(block) - set(STATIONARITY_KEYS))
+    if extra:
+        raise RecordError(f"{path}: key 'stationarity.{extra[0]}': not a key of the "
+                          f"stationarity block; expected only {', '.join(STATIONARITY_KEYS)}")
+    out: dict[str, Any] = {}
+    for key in ("residual", "violation", "complementarity"):
+        v = block[key]
+        if v is not None and not (_finite(v) and v >= 0):
+            raise _error(path, f"stationarity.{key}", v,
+                         "a finite number >= 0, or null (not finite when measured)")
+        out[key] = None if v is None else float(v)
+    for key in ("threshold", "ctol"):
+        v = block[key]
+        if not (_finite(v) and v >= 0):
+            raise _error(path, f"stationarity.{key}", v, "a finite number >= 0")
+        out[key] = float(v)
+    if block["multipliers"] not in MULTIPLIER_SOURCES:
+        raise _error(path, "stationarity.multipliers", block["multipliers"],
+                     "'' (no constraints), 'method' or 'least_squares'")  # fmt: skip
+    out["multipliers"] = block["multipliers"]
+    stationary = block["stationary"]
+    if not isinstance(stationary, bool):
+        raise _error(path, "stationarity.stationary", stationary, "true or false")
+    r, v, c = out["residual"], out["violation"], out["complementarity"]
+    ok = r is not None and r <= out["threshold"]
+    if out["multipliers"]:  # with constraints the violation and complementarity too
+        ok = ok and v is not None and c is not None and v <= out["ctol"] and c <= out["ctol"]
+    if stationary != ok:
+        why = "the residual is at most the threshold" + (
+            " and the violation and complementarity at most ctol" if out["multipliers"] else "")
+        raise RecordError(
+            f"{path}: key 'stationarity.stationary': got {str(stationary).lower()}, expected "
+            f"{str(ok).lower()} from the block's own numbers (stationary exactly when {why})"
+        )
+    out["stationary"] = stationary
+    return out
 
 
 def _unchanged(rec: Record, key: str, file: str, expected: str) -> None:
@@ -398,11 +533,11 @@ def _unchanged(rec: Record, key: str, file: str, expected: str) -> None:
     if got is None:
         raise RecordError(f"{rec.path}: key {key!r}: {file} cannot be read; expected the "
                           "file the record was made from")  # fmt: skip
-    if got != expected:
+    if got != expected:  # edited since, or an edited record naming another file
         raise RecordError(
-            f"{rec.path}: key {key!r}: {file} changed since the record was made "
-            f"(sha256 {got[:12]}…, the record's {expected[:12]}…); expected the file the plan "
-            "was solved for: solve again"
+            f"{rec.path}: key {key!r}: {file} hashes to sha256 {got[:12]}…, not the "
+            f"record's {expected[:12]}… (its content is not the one the record was made "
+            "from); expected the file the plan was solved for: solve again"
         )
 
 

@@ -234,12 +234,14 @@ def test_a_changed_problem_file_or_model_is_refused(solved, tmp_path, capsys):
     try:
         problem.write_text(original + "\n# edited after the solve\n")
         code, _, err = run(capsys, "validate", path)
-        one_line(code, err, "key 'problem_sha256'", f"{problem} changed since the record")
+        one_line(code, err, "key 'problem_sha256'", f"{problem} hashes to sha256 ",
+                 "(its content is not the one the record was made from)")
         problem.write_text(original)
         xml = problem.with_suffix(".xml")
         xml.write_text(TWO_LINK_XML.replace('mass="1"', 'mass="1.5"', 1))
         code, _, err = run(capsys, "validate", path)
-        one_line(code, err, "key 'mjcf_sha256'", f"{xml} changed since the record")
+        one_line(code, err, "key 'mjcf_sha256'", f"{xml} hashes to sha256 ",
+                 "(its content is not the one the record was made from)")
         problem.unlink()
         code, _, err = run(capsys, "validate", path)
         one_line(code, err, "key 'problem_sha256'", "cannot be read")
@@ -684,8 +686,17 @@ def test_an_iterations_csv_of_another_sweep_is_refused(sweep_csvs, tmp_path, cap
 
 def test_a_torn_last_line_and_a_non_finite_cost_are_read(sweep_csvs, tmp_path, capsys):
     """The correct answers: a torn tail is ignored, a NaN or inf J (a non_finite run) is a
-    number, and the report is written."""
+    number, and the report is written.  (The row is made a non_finite run's: status,
+    converged and stationary as the writer writes them; a stationary row's J is finite,
+    refused otherwise: tests/test_hostile_round4_records.py.)"""
     path = _csv_with(sweep_csvs, tmp_path / "s", "cost", "nan", line=3)
+    lines = path.read_text().splitlines(keepends=True)
+    header, cells = lines[0].rstrip("\n").split(","), lines[2].rstrip("\n").split(",")
+    for column, value in (("status", "non_finite"), ("converged", "False"),
+                          ("stationary", "False")):  # fmt: skip
+        cells[header.index(column)] = value
+    lines[2] = ",".join(cells) + "\n"
+    path.write_text("".join(lines))
     with open(path, "a") as f:
         f.write("two_link|newton|m7|k3|q10|s9,two_link,new")  # killed mid-append
     rows = store.read_results(path)
