@@ -165,6 +165,7 @@ def warm_up(threads: int | None = None, stream: TextIO | None = None,
         The seconds spent (0.0 when already warm in this process).
     """
     parallel = resolve_threads(threads) > 1
+    compile_jobs()  # $LIENEWTON_COMPILE_JOBS checked on every call, not only when compiling
     groups = KERNEL_GROUPS if kernels is None else tuple(kernels)
     for group in groups:
         if group not in KERNEL_GROUPS:

@@ -66,6 +66,7 @@ from lienewton.dynamics.build import BuiltProblem, build
 from lienewton.models import problem as problems
 from lienewton.models.errors import ProblemError
 from lienewton.solvers import registry
+from lienewton.solvers.constraints import is_constrained
 from lienewton.solvers.result import Result
 
 REFINE_SCHEMA = "lienewton.refine/1"
@@ -321,9 +322,12 @@ def refine(
     # A knot-inserted plan is a solution of the nearby coarser problem: Newton's augmented
     # Lagrangian starts from it by Newton's method on the KKT system (its option warm_start;
     # issue 24: its first subproblem left the acrobot's warm start for another minimum).
-    # Other methods (IPOPT's own warm_start means something else) get nothing.
+    # Other methods (IPOPT's own warm_start means something else) get nothing, and so does
+    # a problem without constraints (no multipliers to start from: the run would note the
+    # option as unused, one the user never gave).
     warm = ({"warm_start": True}
-            if spec.options is not None and "warm_start" in spec.options
+            if is_constrained(built.objective)
+            and spec.options is not None and "warm_start" in spec.options
             and "hess" in spec.needs and "warm_start" not in minimize_kwargs
             and minimize_kwargs.get("accelerate", True) is not False else {})  # fmt: skip
 

@@ -39,6 +39,14 @@ Callback = Callable[[IterationRecord, np.ndarray], "bool | None"]
 CRITERIA = ("absolute", "relative")
 
 
+def safe_norm(v: np.ndarray) -> float:
+    """‖v‖₂ without overflow in the squares (LAPACK's nrm2 scaling): max|v|·‖v/max|v|‖₂."""
+    a = float(np.max(np.abs(v), initial=0.0))
+    if a == 0.0 or not math.isfinite(a):
+        return a
+    return a * float(np.linalg.norm(v / a))
+
+
 def all_finite(f: float, g: np.ndarray, H: Hessian | None = None) -> bool:
     """True if f, g and (optionally) H contain no NaN or inf."""
     if not (math.isfinite(f) and np.isfinite(g).all()):
@@ -258,8 +266,10 @@ class Tracker:
         return out
 
     def projected_gradient_norm(self, x: np.ndarray, g: np.ndarray) -> float:
-        """‖x − P(x − g)‖₂."""
-        return float(np.linalg.norm(self.box.projected_gradient(x, g)))
+        """‖x − P(x − g)‖₂, scaled by its largest entry so that a finite gradient of a
+        badly scaled cost (weights of 1e300: entries of 3e301) has a finite norm instead of
+        an overflowing sum of squares."""
+        return safe_norm(self.box.projected_gradient(x, g))
 
     @property
     def nit(self) -> int:

@@ -236,7 +236,8 @@ def test_report_on_a_problem_file_defaults_to_reports_name(tmp_path, monkeypatch
     "argv, message",
     [
         (["--solvers", "newton,nope"], "unknown solver 'nope'"),
-        (["--solvers", ","], "no solver given"),
+        (["--solvers", ","], "--solvers: entry 1 of ',' is empty"),
+        (["--solvers", " "], "no solver given"),
         (["--budget", "0"], "--budget"),
     ],
 )

@@ -87,9 +87,12 @@ def test_solve_runs_the_plugin_and_the_harness_checks_its_claim(capsys):
     mine = measure(obj, x, tol=TOL)
     assert st["residual"] == pytest.approx(mine.residual, rel=1e-9)
     assert st["stationary"] is mine.stationary and st["threshold"] == TOL
-    # Powell claims convergence by its own step test long before ‖pg‖ reaches 1e-2
-    assert record["converged"] and not st["stationary"] and code == 0
-    code, out, _ = run(capsys, "solve", "two_link", "--solver", "example_powell")
+    # Powell claims convergence by its own step test long before ‖pg‖ reaches 1e-2: the
+    # record keeps its claim, and the exit status is the harness's (1: not confirmed)
+    assert record["converged"] and not st["stationary"] and code == 1
+    code, out, err = run(capsys, "solve", "two_link", "--solver", "example_powell")
+    assert code == 1 and err.startswith("lienewton: two_link: example_powell claims converged, "
+                                        "but the harness check finds the point not stationary")
     assert "harness check: ‖pg‖ " in out
     assert "NOT stationary: the method claims converged above the tolerance" in out
     # its status line names the plugin's test, not ours, which did not decide

@@ -32,7 +32,7 @@ import sys
 from collections.abc import Sequence
 
 from lienewton import __version__
-from lienewton.harness.cli.common import COMMANDS, ERROR_EXIT, PROG
+from lienewton.harness.cli.common import COMMANDS, ERROR_EXIT, INTERRUPTED_EXIT, PROG
 
 # Every command: (its module under lienewton.harness.cli, its one-line help), in the order
 # ``--help`` lists them.
@@ -159,6 +159,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
                 warmup.warm_up()
             code = int(args.handler(args))
+        except KeyboardInterrupt:  # Ctrl-C (sweep catches its own, keeping its rows)
+            mujoco_messages.drop()
+            if args.debug:
+                raise
+            print(f"{PROG}: interrupted", file=sys.stderr)
+            return INTERRUPTED_EXIT
         except BrokenPipeError:  # the reader closed stdout (``| head``): stop quietly
             mujoco_messages.drop()
             _silence_stdout()

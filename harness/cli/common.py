@@ -22,6 +22,7 @@ from lienewton.models.errors import LieNewtonError
 PROG = "lienewton"
 ERROR_EXIT = 2
 NOT_CONVERGED_EXIT = 1
+INTERRUPTED_EXIT = 130  # 128 + SIGINT, the status a shell gives a command stopped by Ctrl-C
 
 
 class UsageError(LieNewtonError):
@@ -117,6 +118,18 @@ def unknown_solver_error(name: str, extra: str = "") -> UsageError:
     if failure is not None:
         return UsageError(f"{failure}; {valid}")
     return UsageError(f"unknown solver {name!r}; {valid}")
+
+
+def split_names(option: str, text: str) -> list[str]:
+    """A comma-separated list of names (``--solvers``, ``--ignore``), stripped; an empty
+    entry (``newton,,bfgs``, a trailing comma) is refused rather than dropped, since it is
+    most likely a name lost in typing."""
+    names = [s.strip() for s in text.split(",")]
+    for i, name in enumerate(names):
+        if not name and len(names) > 1:
+            raise UsageError(f"{option}: entry {i + 1} of {text!r} is empty; expected "
+                             "comma-separated names")  # fmt: skip
+    return [n for n in names if n]
 
 
 def check_once(names) -> None:

@@ -71,6 +71,7 @@ from lienewton.harness.cli.common import (
     check_starts,
     command,
     plan_warnings,
+    split_names,
     unknown_solver_error,
 )
 from lienewton.harness.cli.options import OPTION_ARG, options_note, parse_options
@@ -109,7 +110,7 @@ def parse_solvers(text: str) -> list[str]:
     """``--solvers``: comma-separated names, or ``all`` for every solver."""
     if text.strip() == "all":
         return list(solvers.METHODS)
-    names = [s.strip() for s in text.split(",") if s.strip()]
+    names = split_names("--solvers", text)
     if not names:
         raise UsageError(f"--solvers: no solver given; valid solvers: {', '.join(solvers.METHODS)}")
     for name in names:

@@ -23,12 +23,14 @@ from lienewton.dynamics.build import BuiltProblem, build
 from lienewton.harness import output
 from lienewton.harness.cli.common import (
     NOT_CONVERGED_EXIT,
+    PROG,
     UsageError,
     arg,
     check_once,
     check_starts,
     command,
     plan_warnings,
+    split_names,
     stdout_to_stderr,
     unknown_solver_error,
 )
@@ -258,6 +260,11 @@ def _solve(args: argparse.Namespace) -> int:
         for line in built.model.ignored:
             print(f"ignored: {line}", file=out)
     ok = result.success if refined is None else refined.converged
+    if ok and not measured.stationary:  # a claim the harness's own measure does not bear out
+        print(f"{PROG}: {built.problem.name}: {solver} claims converged, but the harness "
+              f"check finds the point not stationary (‖pg‖ {measured.line(True)}); exit "
+              f"{NOT_CONVERGED_EXIT}", file=sys.stderr)  # fmt: skip
+        return NOT_CONVERGED_EXIT
     return 0 if ok else NOT_CONVERGED_EXIT
 
 
@@ -383,8 +390,8 @@ def _multistart(built: BuiltProblem, solver: str, args: argparse.Namespace,
         help="show the progress bar on stderr even when stderr is not a terminal"),
 )  # fmt: skip
 def _compare(args: argparse.Namespace) -> int:
-    given = None if args.solvers is None else [s.strip() for s in args.solvers.split(",")]
-    names = _check_solvers([s for s in given if s]) if given is not None else []
+    given = None if args.solvers is None else split_names("--solvers", args.solvers)
+    names = _check_solvers(given) if given is not None else []
     if given is not None and not names:
         raise UsageError(f"--solvers: no solver given; valid solvers: {', '.join(solvers.METHODS)}")
     _check_limits(args)

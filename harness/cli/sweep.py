@@ -15,10 +15,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from lienewton.harness.cli.common import PROG, UsageError, arg, command
+from lienewton.harness.cli.common import INTERRUPTED_EXIT, PROG, UsageError, arg, command
 from lienewton.harness.sweep import run as sweeps
 
-INTERRUPTED_EXIT = 130
 FAILED_RUNS_EXIT = 1
 
 

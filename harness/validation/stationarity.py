@@ -32,6 +32,7 @@ import math
 from typing import Any
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse
 
 DEFAULT_CTOL = 1e-6  # per constraint row, in its units (the constraint spec's default)
@@ -105,8 +106,10 @@ def _constraints(objective):
 
 
 def projected_residual(x: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-    """‖x − clip(x − g, lo, hi)‖₂."""
-    return float(np.linalg.norm(x - np.clip(x - g, lo, hi)))
+    """‖x − clip(x − g, lo, hi)‖₂, by BLAS's scaled nrm2 (no overflow in the squares of a
+    finite gradient of 1e301 entries, which numpy's norm turns into inf)."""
+    r = np.ascontiguousarray(x - np.clip(x - g, lo, hi), dtype=float)
+    return float(scipy.linalg.blas.dnrm2(r)) if r.size else 0.0
 
 
 def least_squares_multipliers(
