@@ -108,3 +108,16 @@ def test_a_finite_gradient_of_a_badly_scaled_cost_has_a_finite_norm(tmp_path):
 def test_refinement_notes_no_option_the_user_did_not_give():
     code, out, _ = _main("solve", "two_link", "--refine", "1e-3", "--json")
     assert code == 0 and "warm_start" not in out
+
+
+def test_a_run_that_converges_where_it_starts_says_so():
+    code, out, _ = _main("solve", "two_link", "--tol", "1e5")
+    assert code == 0 and re.search(r"^iterations:\s+0$", out, re.M)
+    assert re.search(r"^note: converged at the initial guess \(0 iterations\): its ‖pg‖ \S+ "
+                     r"already meets ‖pg‖ ≤ 100000 \(absolute\); a smaller --tol asks for "
+                     r"more$", out, re.M), out
+    code, out, err = _main("solve", "two_link", "--tol", "1e5", "--json")
+    assert code == 0 and json.loads(out)["notes"][0].startswith("converged at the initial")
+    assert err.startswith("note: converged at the initial guess")
+    code, out, _ = _main("solve", "two_link")
+    assert code == 0 and "converged at the initial guess" not in out

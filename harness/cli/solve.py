@@ -142,6 +142,18 @@ def _measure(built: BuiltProblem, result: solvers.Result, args: argparse.Namespa
                           ctol=ctol_of(options))  # fmt: skip
 
 
+def _notes(built: BuiltProblem, result: solvers.Result, args: argparse.Namespace,
+           first_level: bool) -> tuple[str, ...]:  # fmt: skip
+    """The build's notes after the run, and a run that converged where it started (a
+    tolerance the initial guess already meets: say so, or it reads as an optimum found)."""
+    notes = tuple(built.notes_after(result))
+    if first_level and result.success and result.nit == 0:
+        notes += (f"converged at the initial guess (0 iterations): its ‖pg‖ "
+                  f"{result.grad_norm:.3e} already meets {describe(args.criterion, args.tol)}; "
+                  "a smaller --tol asks for more",)  # fmt: skip
+    return notes
+
+
 def _shown_path(path: str | Path) -> str:
     """A bundled file relative to the bundled folder, anything else as given."""
     p = Path(path)
@@ -227,7 +239,7 @@ def _solve(args: argparse.Namespace) -> int:
         if refined is not None:  # schema stays lienewton.solve/2: one added key
             record["refinement"] = refined.to_json()
         record["stationarity"] = measured.to_json()
-        notes = built.notes_after(result)
+        notes = _notes(built, result, args, refined is None)
         if notes:  # schema stays lienewton.solve/2: one added key, as "refinement"
             record["notes"] = list(notes)
         if options:
@@ -254,7 +266,7 @@ def _solve(args: argparse.Namespace) -> int:
         print(f"warning: {line}", file=out)
     for line in range_lines(built, result.x):
         print(line, file=out)
-    for line in built.notes_after(result):  # what the problem left out, or why infeasible
+    for line in _notes(built, result, args, refined is None):  # left out, why infeasible
         print(f"note: {line}", file=out)
     if built.model.actuators:
         for line in built.model.ignored:
