@@ -51,7 +51,7 @@ from lienewton.solvers.check import check_derivatives as _check_derivatives
 from lienewton.solvers.errors import SolverError
 from lienewton.solvers.method import PER_PARAMETER
 from lienewton.solvers.objective import Objective
-from lienewton.solvers.options_check import Flag
+from lienewton.solvers.options_check import Flag, Real, shown
 from lienewton.solvers.registry import (
     METHODS,
     MethodSpec,
@@ -61,7 +61,7 @@ from lienewton.solvers.registry import (
     is_ours,
 )
 from lienewton.solvers.result import Result, Status
-from lienewton.solvers.tracker import Callback, start_point
+from lienewton.solvers.tracker import Callback, check_callback, check_max_time, start_point
 
 Method = Callable[..., Result]
 
@@ -228,20 +228,27 @@ def minimize(
         max_iter: Iteration limit (per subproblem for a constrained run); None for the
             method's default (500 for steepest_descent, 200·N for bfgs and fd_bfgs, 200 for
             the Newton methods).
-        callback: ``callback(record, x)`` after every iterate, including x0; returning
-            True stops the run with ``Status.CALLBACK_STOP``.
+        callback: ``callback(record, x)`` after every iterate, including x0, with x a copy
+            of the iterate; a truthy return value (True, or anything ``bool()`` takes as
+            true, e.g. a non-empty string) stops the run with ``Status.CALLBACK_STOP``;
+            None or another falsy value continues it. Callable or None.
         criterion: "absolute" or "relative".
-        max_time: Wall-clock budget in seconds; when exhausted the run ends with
-            ``Status.BUDGET_EXHAUSTED`` at the last accepted iterate. Checked before every
-            evaluation of the objective (every call, inside finite-difference
-            derivatives too), so a run ends at most one evaluation after its budget.
-        check_derivatives: True (rtol 1e-4) or an rtol: first compare ``grad`` and
+        max_time: Wall-clock budget in seconds (a positive finite real number), or None;
+            when exhausted the run ends with ``Status.BUDGET_EXHAUSTED`` at the last
+            accepted iterate. Checked before every evaluation of the objective (every
+            call, inside finite-difference derivatives too), so a run ends at most one
+            evaluation after its budget; f and g at x0 are always evaluated (for
+            fd_newton_f that is its 2N-call central-difference gradient), while the
+            finite-difference Hessian at x0 of fd_newton / fd_newton_f is cut short.
+        check_derivatives: True (rtol 1e-4) or an rtol (a positive finite real number;
+            False or None for no check): first compare ``grad`` and
             ``hess`` with central finite differences at the projected x0 (see
             :mod:`lienewton.solvers.check`); the errors go into ``result.derivative_check``. Its
             evaluations are not counted in nfev/ngev/nhev.
         gauss_newton: Ask ``problem.hess`` for the Gauss–Newton approximation (methods
             that support "gauss_newton", i.e. "newton", or a callable).
-        output: Text stream for one line per iteration and a summary; None is silent.
+        output: Text stream (an object with ``write``) for one line per iteration and a
+            summary; None is silent.
         options: Method-specific options as a dict (scipy's ``options={...}``), beside or
             instead of keywords; a key given both ways is refused.  It may also hold the
             common keywords above (``tol``, ``max_iter``, ``criterion``, ``max_time``,
@@ -295,8 +302,15 @@ def minimize(
         raise SolverError(
             f"gauss_newton applies to methods that support it (newton), not {spec.name!r}"
         )
+    # checked before anything is evaluated (the derivative check, the method's x0)
+    check_max_time(max_time)
+    check_callback(callback, output)
+    if not (check_derivatives is None or Flag().check(check_derivatives)
+            or Real(0).check(check_derivatives)):  # fmt: skip
+        raise SolverError("check_derivatives must be True, False or a positive rtol, "
+                          f"got {shown(check_derivatives)}")  # fmt: skip
     check = None
-    if check_derivatives is not False and check_derivatives is not None:
+    if check_derivatives is not None and bool(check_derivatives):
         rtol = DEFAULT_RTOL if check_derivatives is True else float(check_derivatives)
         check = _check_derivatives(problem, start_point(problem, x0)[1], rtol, output=output)
     kwargs = dict(tol=tol, criterion=criterion, max_time=max_time, callback=callback, output=output)

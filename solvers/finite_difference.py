@@ -209,10 +209,17 @@ class FiniteDifferenceObjective:
         self.fun_calls = 0
         self.grad_calls = 0
         self.before_call: Callable[[], None] | None = None
+        self.before_hessian: Callable[[np.ndarray, float, np.ndarray], None] | None = None
 
     def bind_budget(self, check: Callable[[], None]) -> None:
         """Call ``check`` (a tracker's budget check) before every call of the problem."""
         self.before_call = check
+
+    def bind_start(self, provisional: Callable[[np.ndarray, float, np.ndarray], None]) -> None:
+        """Call ``provisional(x, f, g)`` (:meth:`Tracker.provisional`) once f and g at x are
+        known, before the Hessian's differences: a budget spent inside them at x0 then ends
+        the run at x0 instead of after the whole Hessian."""
+        self.before_hessian = provisional
 
     @property
     def infeasible(self) -> str:
@@ -253,10 +260,14 @@ class FiniteDifferenceObjective:
             f, g = self._analytic(x)
             if not (math.isfinite(f) and np.isfinite(g).all()):
                 return f, g, np.full((self.n, self.n), np.nan)
+            if self.before_hessian is not None:
+                self.before_hessian(x, f, g)
             return f, g, fd_hessian(lambda z: self._analytic(z)[1], x, self.bandwidth)
         f = self.fun(x)
         if not math.isfinite(f):
             return f, np.full(self.n, np.nan), np.full((self.n, self.n), np.nan)
         plus = np.empty(self.n)
         g = fd_gradient(self.fun, x, plus=plus)
+        if self.before_hessian is not None and np.isfinite(g).all():
+            self.before_hessian(x, f, g)
         return f, g, fd_hessian_f(self.fun, x, f, plus)

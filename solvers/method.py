@@ -47,7 +47,7 @@ from lienewton.solvers.objective import Objective
 from lienewton.solvers.options_check import Rule, check_options, missing_rules
 from lienewton.solvers.registry import COMMON, MethodSpec, check_supports
 from lienewton.solvers.result import Result, unused_note, with_notes
-from lienewton.solvers.tracker import Callback, Tracker, check_settings
+from lienewton.solvers.tracker import Callback, Tracker, check_settings, objective_n
 
 PER_PARAMETER = 200
 
@@ -59,7 +59,8 @@ Common arguments (every method; :mod:`lienewton.solvers.method`):
     max_iter: Maximum number of iterations (of each subproblem, for a constrained run).
     criterion: "absolute" or "relative".
     max_time: Wall-clock budget in seconds (shared by all subproblems).
-    callback: ``callback(record, x)`` after each iterate; returning True stops the run.
+    callback: ``callback(record, x)`` after each iterate (x a copy); a truthy return value
+        (not only True) stops the run.
     output: Text stream for per-iteration lines.
 """
 
@@ -210,7 +211,7 @@ def make_method(
         check(options)
         loop_kw = {k: v for k, v in options.items() if k in own}
         prep_kw = {k: v for k, v in options.items() if k in prep}
-        iters = PER_PARAMETER * int(problem.n) if max_iter is None else max_iter
+        iters = PER_PARAMETER * objective_n(problem) if max_iter is None else max_iter
 
         def solve(sub, start, tol_k, max_time_k, callback_k, *, criterion_k=criterion,
                   max_iter_k=None) -> Result:  # fmt: skip
@@ -232,12 +233,16 @@ def make_method(
             )
             if prepared.bind_budget is not None:
                 prepared.bind_budget(tracker.check_time)
+            bind_start = getattr(prepared.problem, "bind_start", None)
+            if bind_start is not None:  # fd_newton: x0 reportable before its FD Hessian
+                bind_start(tracker.provisional)
             return tracker.run(lambda: loop(tracker, **loop_kw))
 
         if is_constrained(problem):
             if not constrained:
                 check_supports(spec, problem)  # raises, naming the methods that can
-            check_settings(tol, iters, criterion)
+            check_settings(tol, iters, criterion, max_time=max_time, callback=callback,
+                           output=output)
             al_kw = {k: v for k, v in options.items() if k in al}
             return augmented_lagrangian(
                 problem,

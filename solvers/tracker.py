@@ -14,8 +14,11 @@ The budget is also checked before every evaluation of the objective (and, throug
 derivative makes) when the method runs under :meth:`Tracker.run`: a finite-difference
 Hessian is thousands of calls, and checking only between iterations let a 10 s budget end
 after 21.6 s. So a run ends at most one evaluation after its budget; it then reports the
-last accepted iterate with ``Status.BUDGET_EXHAUSTED``. The evaluations at x0 always
-complete: before them there is no point with a gradient to report.
+last accepted iterate with ``Status.BUDGET_EXHAUSTED``. The evaluations of f and g at x0
+always complete: before them there is no point with a gradient to report. A
+finite-difference Hessian at x0 (fd_newton, fd_newton_f) does not: once f and g there are
+known (:meth:`Tracker.provisional`), a budget spent inside it records x0 and ends the run
+(fd_newton_f's central-difference gradient at x0, 2N calls of f, still completes).
 """
 
 from __future__ import annotations
@@ -56,19 +59,90 @@ def all_finite(f: float, g: np.ndarray, H: Hessian | None = None) -> bool:
     return H.is_finite() if isinstance(H, BandedHessian) else bool(np.isfinite(H).all())
 
 
-def check_settings(tol: float, max_iter: int, criterion: str) -> None:
+def check_max_time(max_time: float | None, *, zero: bool = False) -> None:
+    """max_time is None or a positive finite real number (not a bool, a string or NaN);
+    ``zero`` also admits 0 (the augmented Lagrangian's spent remainder of a budget).
+
+    Raises:
+        SolverError: any other value, naming max_time.
+    """
+    if not Real(0, closed_low=zero, optional=True).check(max_time):
+        raise SolverError(f"max_time must be a positive real number or None, got {shown(max_time)}")
+
+
+def check_callback(callback: Callback | None, output: TextIO | None) -> None:
+    """callback is callable or None; output is a text stream (has ``write``) or None.
+
+    Raises:
+        SolverError: either of another kind, before anything is evaluated.
+    """
+    if callback is not None and not callable(callback):
+        raise SolverError(f"callback must be callable or None, got {shown(callback)}")
+    if output is not None and not callable(getattr(output, "write", None)):
+        raise SolverError(
+            f"output must be a text stream (with write()) or None, got {shown(output)}"
+        )
+
+
+def check_settings(
+    tol: float,
+    max_iter: int,
+    criterion: str,
+    *,
+    max_time: float | None = None,
+    callback: Callback | None = None,
+    output: TextIO | None = None,
+) -> None:
     """Validate the common settings of a run.
 
     Raises:
-        SolverError: unknown criterion, tol ≤ 0 or max_iter < 0.
+        SolverError: unknown criterion, tol not a positive finite real number, max_iter
+            not an integer ≥ 0, max_time neither None nor a real number ≥ 0 (the driver
+            refuses 0 too), a callback not callable, an output without ``write``.
     """
     if criterion not in CRITERIA:
         raise SolverError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
-    # the type first (options_check's rules): "abc" > 0 raises TypeError, True > 0 holds
-    if not Real(0, finite=False).check(tol):
-        raise SolverError(f"tol must be a positive real number, got {shown(tol)}")
+    # the type first (options_check's rules): "abc" > 0 raises TypeError, True > 0 holds;
+    # tol = inf would make the stopping test empty: a "convergence" at the untouched x0
+    if not Real(0).check(tol):
+        raise SolverError(f"tol must be a positive finite real number, got {shown(tol)}")
     if not Count(0).check(max_iter):
         raise SolverError(f"max_iter must be a non-negative integer, got {shown(max_iter)}")
+    check_max_time(max_time, zero=True)
+    check_callback(callback, output)
+
+
+def objective_n(problem: Objective) -> int:
+    """The objective's n, an integer ≥ 1 (not a bool; 2.5 is not truncated to 2).
+
+    Raises:
+        SolverError: any other n.
+    """
+    n = getattr(problem, "n", None)
+    if not Count(1).check(n):
+        raise SolverError(f"objective n: got {shown(n)}, expected an integer ≥ 1")
+    return int(n)
+
+
+def start_array(x0: object, n: int) -> np.ndarray:
+    """x0 as a float array of shape (n,): an array (or sequence) of real numbers, integers
+    converted; strings, bools, complex numbers, objects and other shapes are refused (not
+    flattened or coerced).
+
+    Raises:
+        SolverError: naming x0.
+    """
+    if isinstance(x0, str | bytes):
+        raise SolverError(f"x0 must be an array of real numbers, got {shown(x0)}")
+    try:
+        a = np.asarray(x0)
+    except (TypeError, ValueError):  # ragged nesting
+        raise SolverError(f"x0 must be an array of real numbers, got {shown(x0)}") from None
+    if a.dtype.kind not in "iuf":
+        raise SolverError(f"x0 must be an array of real numbers, got dtype {a.dtype}")
+    if a.shape != (n,):
+        raise SolverError(f"x0 must have shape ({n},), got {a.shape}")
+    return np.array(a, dtype=float)
 
 
 def start_point(problem: Objective, x0: np.ndarray | None) -> tuple[Box, np.ndarray]:
@@ -79,13 +153,11 @@ def start_point(problem: Objective, x0: np.ndarray | None) -> tuple[Box, np.ndar
         x0: Start, shape (N,), or None for ``problem.x0``.
 
     Raises:
-        SolverError: x0 of the wrong shape or not finite, or invalid bounds.
+        SolverError: n not an integer ≥ 1, x0 not real numbers of shape (N,) or not
+            finite, or invalid bounds.
     """
-    n = int(problem.n)
-    x0 = problem.x0 if x0 is None else x0
-    x0 = np.array(x0, dtype=float).reshape(-1)
-    if x0.shape != (n,):
-        raise SolverError(f"x0 must have shape ({n},), got {x0.shape}")
+    n = objective_n(problem)
+    x0 = start_array(problem.x0 if x0 is None else x0, n)
     if not np.isfinite(x0).all():
         raise SolverError("x0 must be finite")
     box = Box.from_bounds(n, problem.lower, problem.upper)
@@ -107,8 +179,9 @@ class Tracker:
         max_iter: Maximum number of accepted steps.
         criterion: "absolute" (‖pg‖₂ ≤ tol) or "relative" (‖pg‖₂ ≤ tol·max(1, |f|)).
         max_time: Wall-clock budget in seconds, or None.
-        callback: Called as ``callback(record, x)`` after each record; returning True stops
-            the run with ``Status.CALLBACK_STOP``.
+        callback: Called as ``callback(record, x)`` after each record, x a copy of the
+            iterate; a truthy return value (True, or anything ``bool()`` takes as true)
+            stops the run with ``Status.CALLBACK_STOP``.
         output: Text stream for one line per iterate and a final summary; None is silent.
         fun_calls: Where nfev is read from when the problem calls ``fun`` internally (the
             finite-difference wrapper counts every call it makes); None counts
@@ -140,9 +213,12 @@ class Tracker:
         grad_calls: Callable[[], int] | None = None,
     ) -> None:
         self.start = time.perf_counter()
-        check_settings(tol, max_iter, criterion)
+        check_settings(
+            tol, max_iter, criterion, max_time=max_time, callback=callback, output=output
+        )
         self.problem = problem
         self.box, self.x0 = start_point(problem, x0)
+        self.n = int(problem.n)  # checked by start_point
         self.method = method
         self.tol = float(tol)
         self.relative = criterion == "relative"
@@ -154,6 +230,8 @@ class Tracker:
         self.nfact = self.nskip = 0
         self._guarded = False  # True inside run(): evaluations then check the budget
         self._last: tuple[np.ndarray, float, np.ndarray] | None = None
+        # (x0, f, g) known before x0's record (a finite-difference Hessian still to form)
+        self._provisional: tuple[np.ndarray, float, np.ndarray] | None = None
         self._fun_calls = fun_calls
         self._grad_calls = grad_calls
         self.history: list[IterationRecord] = []
@@ -179,10 +257,18 @@ class Tracker:
         if (
             self._guarded
             and self.max_time is not None
-            and self._last is not None
+            and (self._last is not None or self._provisional is not None)
             and self.elapsed() >= self.max_time
         ):
             raise _OutOfTime
+
+    def provisional(self, x: np.ndarray, f: float, g: np.ndarray) -> None:
+        """f and g at x0, known before a finite-difference Hessian is formed there (fd_newton,
+        fd_newton_f): a budget spent inside that Hessian ends the run at x0, recorded then,
+        instead of after it (:meth:`run`). Ignored once an iterate is recorded, or for
+        another point."""
+        if self._last is None and np.array_equal(x, self.x0):
+            self._provisional = (np.array(x, dtype=float), float(f), self._gradient(g))
 
     def run(self, loop: Callable[[], Result]) -> Result:
         """Run a method's loop so that the budget is also checked inside its evaluations;
@@ -191,7 +277,11 @@ class Tracker:
         try:
             return loop()
         except _OutOfTime:
-            assert self._last is not None
+            if self._last is None:  # inside x0's finite-difference Hessian: record x0 now
+                assert self._provisional is not None
+                x, f, g = self._provisional
+                status = self.record(x, f, g, 0.0)  # converged etc. still come first
+                return self.finish(x, f, g, status or Status.BUDGET_EXHAUSTED)
             return self.finish(*self._last, Status.BUDGET_EXHAUSTED)
         finally:
             self._guarded = False
@@ -207,7 +297,7 @@ class Tracker:
         self.check_time()
         self._ngev += 1
         f, g = self.problem.grad(x)
-        return float(f), np.asarray(g, dtype=float)
+        return float(f), self._gradient(g)
 
     def fun_and_values(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """(f, c) at x in the objective's one pass (``fun_and_values``): one call of fun."""
@@ -222,7 +312,7 @@ class Tracker:
         self.check_time()
         self._ngev += 1
         f, g, c, Jc = self.problem.grad_and_jacobian(x)
-        return float(f), np.asarray(g, dtype=float), np.asarray(c, dtype=float), Jc
+        return float(f), self._gradient(g), np.asarray(c, dtype=float), Jc
 
     def hess(self, x: np.ndarray, gauss_newton: bool = False) -> tuple[float, np.ndarray, Hessian]:
         """(f, g, H) at x; ``gauss_newton`` is passed on only when True."""
@@ -232,7 +322,27 @@ class Tracker:
             f, g, H = self.problem.hess(x, gauss_newton=True)
         else:
             f, g, H = self.problem.hess(x)
-        return float(f), np.asarray(g, dtype=float), H
+        return float(f), self._gradient(g), self._hessian(H)
+
+    def _gradient(self, g: object) -> np.ndarray:
+        """The objective's gradient as a float array, refused unless its shape is (N,)
+        (a (3,) gradient of a 4-parameter problem made scipy_lbfgsb claim success)."""
+        g = np.asarray(g, dtype=float)
+        if g.shape != (self.n,):
+            raise SolverError(f"grad returned shape {g.shape}, expected ({self.n},)")
+        return g
+
+    def _hessian(self, H: Hessian) -> Hessian:
+        """The objective's Hessian, unchanged, refused unless it is N × N: a dense (N, N)
+        array (or matrix) or a ``BandedHessian`` of size N."""
+        if isinstance(H, BandedHessian):
+            if H.n != self.n:
+                raise SolverError(f"hess returned a BandedHessian of size {H.n}, expected {self.n}")
+            return H
+        shape = tuple(np.shape(H))
+        if shape != (self.n, self.n):
+            raise SolverError(f"hess returned shape {shape}, expected ({self.n}, {self.n})")
+        return H
 
     # Per-iterate book-keeping.
 
@@ -310,7 +420,8 @@ class Tracker:
             return Status.NON_FINITE
         if gnorm <= self.tol * (max(1.0, abs(f)) if self.relative else 1.0):
             return Status.CONVERGED
-        if self.callback is not None and self.callback(rec, x):
+        # a copy: a callback changing x in place must not change the run or its result
+        if self.callback is not None and self.callback(rec, x.copy()):
             return Status.CALLBACK_STOP
         if rec.iteration >= self.max_iter:
             return Status.MAX_ITER

@@ -91,7 +91,7 @@ def test_every_option_of_every_builtin_takes_a_huge_integer_without_a_traceback(
 def test_huge_common_settings(two_link):
     for method in ("newton", "ipopt", "scipy_lbfgsb"):
         assert refusal(two_link, method, tol=HUGE) == (
-            f"tol must be a positive real number, got {SIZE}")
+            f"tol must be a positive finite real number, got {SIZE}")
     # a huge max_iter is a limit never reached: IPOPT gets its C int's largest
     assert minimize(two_link, "ipopt", max_iter=HUGE).status is Status.CONVERGED
 

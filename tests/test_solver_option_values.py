@@ -299,8 +299,8 @@ def test_penalty_at_huge_bounds_is_finite_without_warning(bound, rho):
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({"tol": "abc"}, "tol must be a positive real number, got 'abc'"),
-    ({"tol": True}, "tol must be a positive real number, got True"),
+    ({"tol": "abc"}, "tol must be a positive finite real number, got 'abc'"),
+    ({"tol": True}, "tol must be a positive finite real number, got True"),
     ({"max_iter": 2.5}, "max_iter must be a non-negative integer, got 2.5"),
     ({"max_iter": True}, "max_iter must be a non-negative integer, got True"),
     ({"gauss_newton": "maybe"}, "gauss_newton must be True or False, got 'maybe'"),

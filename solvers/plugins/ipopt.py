@@ -435,7 +435,8 @@ def ipopt(
     """
     ctol_given = "ctol" in options
     options, ctol = _options(options)
-    iters = MAX_ITER if max_iter is None else int(max_iter)
+    # as given: the Tracker refuses 2.5 or "3" as the built-ins do (no int())
+    iters = MAX_ITER if max_iter is None else max_iter
     cons = constraints_of(problem)
     kw = dict(method=NAME, tol=tol, max_iter=iters, criterion=criterion, max_time=max_time,
               callback=callback, output=output)  # fmt: skip

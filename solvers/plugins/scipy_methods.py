@@ -62,6 +62,7 @@ from lienewton.solvers.options_check import Choice, Count, Flag, Real, Rule, che
 from lienewton.solvers.plugins.evaluations import PointCache, to_dense, to_sparse
 from lienewton.solvers.plugins.kkt import DEFAULT_CTOL, KKT, kkt, kkt_converged
 from lienewton.solvers.result import unused_note, with_notes
+from lienewton.solvers.tracker import all_finite, objective_n
 
 PER_PARAMETER = 200
 BOOKING_TOL = np.finfo(float).tiny  # a Tracker that only books (see ipopt.BOOKING_TOL)
@@ -233,6 +234,18 @@ class _Run:
         return result
 
 
+class _NonFiniteHessian(Exception):
+    """``hess`` gave NaN or inf where scipy asked (trust-exact's own check would raise a
+    bare ValueError): the run ends NON_FINITE at the last recorded iterate."""
+
+
+def _finite_hess(cache: PointCache, x: np.ndarray):
+    H = cache.hess(x)[2]
+    if not all_finite(0.0, np.zeros(0), H):
+        raise _NonFiniteHessian
+    return H
+
+
 def _objective(adapter: Adapter, cache: PointCache) -> dict[str, Any]:
     """scipy's ``fun``/``jac``/``hess``/``hessp`` keywords over the cache."""
     kw: dict[str, Any] = {}
@@ -241,11 +254,11 @@ def _objective(adapter: Adapter, cache: PointCache) -> dict[str, Any]:
     else:
         kw["fun"], kw["jac"] = cache.fun, lambda x: cache.grad(x)[1]
     if adapter.hessian == "dense":
-        kw["hess"] = lambda x: to_dense(cache.hess(x)[2])
+        kw["hess"] = lambda x: to_dense(_finite_hess(cache, x))
     elif adapter.hessian == "sparse":
-        kw["hess"] = lambda x: to_sparse(cache.hess(x)[2])
+        kw["hess"] = lambda x: to_sparse(_finite_hess(cache, x))
     elif adapter.hessian == "hessp":
-        kw["hessp"] = lambda x, p: cache.hess(x)[2] @ np.asarray(p, dtype=float)
+        kw["hessp"] = lambda x, p: _finite_hess(cache, x) @ np.asarray(p, dtype=float)
     return kw
 
 
@@ -352,7 +365,8 @@ def _method(adapter: Adapter) -> Callable[..., Result]:
         cons = constraints_of(problem)
         if cons is not None and not adapter.constraints:
             raise SolverError(f"method {adapter.name!r} does not support constraints")
-        iters = PER_PARAMETER * int(problem.n) if max_iter is None else int(max_iter)
+        # max_iter as given: the Tracker refuses 2.5 or "3" as the built-ins do (no int())
+        iters = PER_PARAMETER * objective_n(problem) if max_iter is None else max_iter
         tracker = Tracker(problem, x0, method=adapter.name,
                           tol=tol if cons is None else BOOKING_TOL, max_iter=iters,
                           criterion=criterion, max_time=max_time, callback=callback,
@@ -370,10 +384,13 @@ def _method(adapter: Adapter) -> Callable[..., Result]:
                 kw["bounds"] = scipy.optimize.Bounds(tracker.box.lower, tracker.box.upper)
             if cons is not None:
                 kw["constraints"] = [_nonlinear_constraint(cons, tracker)]
-            res = _minimize(
-                run, x0=tracker.x0, method=adapter.scipy_name, callback=run.callback,
-                options={**options, "maxiter": 2 * iters + 1}, **kw,
-            )  # fmt: skip
+            try:
+                res = _minimize(
+                    run, x0=tracker.x0, method=adapter.scipy_name, callback=run.callback,
+                    options={**options, "maxiter": 2 * iters + 1}, **kw,
+                )  # fmt: skip
+            except _NonFiniteHessian:
+                return run.finish(Status.NON_FINITE, "hess returned non-finite values")
             if run.stop is not None:  # our test or a limit ended it
                 return run.finish(run.stop, "")
             status, detail = _status(adapter, res)
