@@ -14,6 +14,7 @@ all, is :mod:`lienewton.dynamics.warmup`):
 
 from __future__ import annotations
 
+import numbers
 import os
 
 from lienewton.models.errors import InputError
@@ -48,10 +49,18 @@ def default_threads() -> int:
 
 
 def resolve_threads(threads: int | None) -> int:
-    """The thread count a kernel call uses: ``threads``, or :func:`default_threads` for None."""
+    """The thread count a kernel call uses: ``threads`` (an integer >= 1, not a bool; or
+    ``"auto"``, numba's thread count, as :data:`THREADS_ENV` takes), or
+    :func:`default_threads` for None.  Anything else (2.9, "2", True, nan) is InputError:
+    nothing is truncated or parsed."""
     if threads is None:
         return default_threads()
-    threads = int(threads)
-    if threads < 1:
-        raise InputError(f"threads: got {threads}, expected a positive integer or None")
-    return threads
+    if isinstance(threads, str) and threads.strip().lower() == "auto":
+        import numba
+
+        return int(numba.get_num_threads())
+    if not (isinstance(threads, numbers.Integral) and not isinstance(threads, bool)
+            and threads >= 1):  # fmt: skip
+        raise InputError(f"threads: got {threads!r}, expected a positive integer, 'auto' or "
+                         "None")  # fmt: skip
+    return int(threads)

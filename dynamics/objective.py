@@ -49,7 +49,7 @@ from lienewton.dynamics.assembly import assemble_banded
 from lienewton.dynamics.bspline import ClampedBSpline, Quadrature
 from lienewton.dynamics.nodes import SplineSampling
 from lienewton.dynamics.terms import DEFAULT_LIMIT_WEIGHT, TorqueCost
-from lienewton.models.errors import LoopClosureError, ProblemError
+from lienewton.models.errors import InputError, LoopClosureError, ProblemError
 from lienewton.models.model import Model
 from lienewton.solvers.banded import BandedHessian
 
@@ -256,6 +256,7 @@ class TrajectoryObjective:
         nF = self.free_end.size
         self.n_regular = nfree * d
         self.n = nfree * d + nF
+        self._x_shape = (self.n,)  # control_points' check of x
         self.bandwidth = min((k + 1) * d - 1, self.n - 1)
         lo = np.full(d, -np.inf) if lower is None else np.asarray(lower, dtype=float)
         hi = np.full(d, np.inf) if upper is None else np.asarray(upper, dtype=float)
@@ -295,7 +296,11 @@ class TrajectoryObjective:
     # -- spline -------------------------------------------------------------------------
 
     def control_points(self, x) -> np.ndarray:
-        """All control points (m, d), fixed ones included, from the free x (N,)."""
+        """All control points (m, d), fixed ones included, from the free x (N,): a float
+        array, or ints, lists and tuples of real numbers; another shape or dtype raises
+        InputError (every evaluation enters here: one type, shape and dtype test)."""
+        if x.__class__ is not np.ndarray or x.shape != self._x_shape or x.dtype.kind != "f":
+            x = self._checked(x)
         C = self.template.copy()
         m = self.spline.n_ctrl
         if not self.free_end.size:
@@ -306,6 +311,17 @@ class TrajectoryObjective:
                                                                   (-1, self.d))  # fmt: skip
         C[m - 2, self.free_end] = C[m - 1, self.free_end] = x[self.n_regular :]
         return C
+
+    def _checked(self, x) -> np.ndarray:
+        """x as a float (N,) array, or InputError naming x (nothing flattened, no strings,
+        no bool)."""
+        a = np.asarray(x) if isinstance(x, np.ndarray | list | tuple) else None
+        if a is None or a.dtype.kind not in "fiu":
+            got = type(x).__name__ if a is None else f"an array of dtype {a.dtype}"
+            raise InputError(f"x: got {got}, expected ({self.n},) real numbers")
+        if a.shape != self._x_shape:
+            raise InputError(f"x: got shape {a.shape}, expected ({self.n},)")
+        return a.astype(float)
 
     def parameters(self, C) -> np.ndarray:
         """The free x (N,) of all control points C (m, d): :meth:`control_points`' inverse
@@ -459,6 +475,10 @@ class TrajectoryObjective:
         With ``gauss_newton`` the Σ λ_k ∂²u_k term is dropped, leaving
         2∫(∂u)ᵀW(∂u) dt (plus the penalty's curvature).
         """
+        if gauss_newton is not False and gauss_newton is not True:
+            if not isinstance(gauss_newton, np.bool_):
+                raise InputError(f"gauss_newton: got {gauss_newton!r}, expected True or False")
+            gauss_newton = bool(gauss_newton)
         d, m = self.d, self.spline.n_ctrl
         z = self.states(x)
         try:

@@ -66,6 +66,7 @@ says it did not converge (never a non-converged run called converged).
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -346,6 +347,26 @@ def _displacement(obj: TrajectoryObjective, bump: np.ndarray, a: np.ndarray) -> 
     return obj.parameters(D)
 
 
+def check_scale(scale: Any, d: int) -> np.ndarray:
+    """``scale`` as a float (d,) array; ProblemError unless it is d finite real numbers
+    > 0 (a zero σ_j would make the bumped starts duplicates of the two bases)."""
+    a = np.asarray(scale) if isinstance(scale, np.ndarray | list | tuple) else None
+    if a is None or a.dtype.kind not in "fiu":
+        got = type(scale).__name__ if a is None else f"an array of dtype {a.dtype}"
+        raise ProblemError(f"multistart: scale: got {got}, expected ({d},) finite numbers > 0")
+    if a.shape != (d,):
+        raise ProblemError(f"multistart: scale has shape {a.shape}, expected ({d},)")
+    a = a.astype(float)
+    if not np.all(np.isfinite(a) & (a > 0)):
+        raise ProblemError(f"multistart: scale: got {a.tolist()}, expected ({d},) finite "
+                           "numbers > 0")  # fmt: skip
+    return a
+
+
+def _real(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool | np.bool_)
+
+
 def start_points(
     built: BuiltProblem, count: int, seed: int = 0, *, scale: np.ndarray | None = None
 ) -> tuple[Start, ...]:
@@ -361,9 +382,7 @@ def start_points(
     """
     count, seed = check_count(count), check_seed(seed)
     obj = built.objective
-    sigma = perturbation_scale(built) if scale is None else np.asarray(scale, dtype=float)
-    if sigma.shape != (obj.d,):
-        raise ProblemError(f"multistart: scale has shape {sigma.shape}, expected ({obj.d},)")
+    sigma = perturbation_scale(built) if scale is None else check_scale(scale, obj.d)
     bases = [(X0, _project(obj, np.asarray(obj.x0, dtype=float)))]
     if count > 1:
         bases.append((MINIMUM_JERK, minimum_jerk_guess(obj)))
@@ -456,8 +475,20 @@ def multistart(
         **minimize_kwargs: passed to :func:`lienewton.solvers.minimize` (``tol``,
             ``max_iter``, ``criterion``, ...).
     """
-    if not (math.isfinite(rtol) and rtol >= 0 and math.isfinite(angle) and angle >= 0):
-        raise ProblemError(f"multistart: rtol {rtol!r} and angle {angle!r} must be finite, >= 0")
+    from lienewton.dynamics.build import BuiltProblem
+
+    if not isinstance(built, BuiltProblem):
+        raise TypeError(f"multistart: built: got {type(built).__name__}, expected a "
+                        "BuiltProblem (what lienewton.build returns)")  # fmt: skip
+    for name, v in (("rtol", rtol), ("angle", angle)):
+        if not (_real(v) and math.isfinite(v) and v >= 0):
+            raise ProblemError(f"multistart: {name}: got {v!r}, expected a finite number >= 0")
+    if "x0" in minimize_kwargs:
+        raise ProblemError("multistart: x0: not accepted; the starts are start_points' (the "
+                           "problem's guess, minimum jerk and bumps of them: see 'scale')")
+    if progress is not None and not callable(progress):
+        raise ProblemError(f"multistart: progress: got {progress!r}, expected a callable or "
+                           "None")  # fmt: skip
     starts = start_points(built, count, seed, scale=scale)
     results = []
     for s in starts:

@@ -261,6 +261,33 @@ def _level(obj, x0, result: Result, seconds: float) -> Level:
                  result.status.name.lower(), seconds, result)  # fmt: skip
 
 
+# refine's check of a given coarse Result: |fun − J(x)| <= COARSE_RTOL · max(|J(x)|, 1).
+# J is deterministic, so a Result of this problem agrees to rounding (a re-evaluation of
+# the same x gives the same bits); a Result of another problem misses by far more.
+COARSE_RTOL = 1e-9
+
+
+def check_coarse(obj, coarse: Any) -> None:
+    """ProblemError unless ``coarse`` is a :class:`Result` of ``obj``: its x has shape
+    (N,), is finite, and its fun equals J(x) to :data:`COARSE_RTOL` relative."""
+    if not isinstance(coarse, Result):
+        raise ProblemError(f"refine: coarse: got {type(coarse).__name__}, expected a "
+                           "lienewton Result of the built problem, or None")  # fmt: skip
+    x = coarse.x
+    if not (isinstance(x, np.ndarray) and x.shape == (obj.n,) and x.dtype.kind == "f"):
+        shape = getattr(x, "shape", type(x).__name__)
+        raise ProblemError(f"refine: coarse: its x has shape {shape}, expected ({obj.n},): a "
+                           "Result of another problem")  # fmt: skip
+    if not np.all(np.isfinite(x)):
+        raise ProblemError("refine: coarse: its x is not finite")
+    J = float(obj.fun(x))
+    fun = float(coarse.fun)
+    if not (math.isfinite(fun) and abs(fun - J) <= COARSE_RTOL * max(abs(J), 1.0)):
+        raise ProblemError(f"refine: coarse: its fun {fun:.10g} is not J(coarse.x) = {J:.10g} "
+                           f"of this problem (relative tolerance {COARSE_RTOL:g}): a Result of "
+                           "another problem")  # fmt: skip
+
+
 def refine(
     problem_or_built,
     x0: np.ndarray | None = None,
@@ -309,11 +336,21 @@ def refine(
     else:
         problem = problem_or_built
         if not isinstance(problem, problems.Problem):
+            problems.check_name_or_path(problem, "refine: problem_or_built",
+                                        "a BuiltProblem, a Problem, ")  # fmt: skip
             problem = problems.load_problem(problem)
         built = build(problem)
         if coarse is not None:
             raise ProblemError("refine: coarse: a Result needs the built problem it was solved "
                                "on")  # fmt: skip
+
+    own = built.objective.spline.n_ctrl
+    if not (isinstance(max_control_points, int) and not isinstance(max_control_points, bool)
+            and max_control_points >= own):  # fmt: skip
+        raise ProblemError(f"refine: max_control_points: got {max_control_points!r}, expected "
+                           f"an integer >= the problem's own {own} control points per joint")
+    if coarse is not None:
+        check_coarse(built.objective, coarse)
 
     def remaining() -> float | None:
         return None if max_time is None else max_time - (time.perf_counter() - start)

@@ -33,9 +33,10 @@ from lienewton.dynamics.build import BuiltProblem
 from lienewton.dynamics.build import build as _build
 from lienewton.harness.validation.validate import Validation
 from lienewton.harness.validation.validate import validate as _validate
-from lienewton.models.problem import Problem, load_problem
+from lienewton.models.problem import Problem, check_name_or_path, load_problem
 from lienewton.solvers import Result
 from lienewton.solvers import minimize as _minimize
+from lienewton.solvers.driver import DEFAULT_TOL
 from lienewton.solvers.objective import Objective
 
 __all__ = ["BuiltProblem", "Problem", "build", "load_problem", "minimize", "validate"]
@@ -50,23 +51,46 @@ def build(problem: Problem | str | os.PathLike, threads: int | None = None) -> B
         threads: compiled-kernel threads; None: the default (one, or ``LIENEWTON_THREADS``).
     Raises:
         ProblemError / ModelError: naming the file and key at fault.
+        TypeError: ``problem`` of another kind; a :class:`BuiltProblem` is refused too (it
+            is built already: pass it to :func:`minimize` / :func:`validate` as it is, rather
+            than have ``threads`` silently ignored).
     """
+    if isinstance(problem, BuiltProblem):
+        raise TypeError("build: problem: got BuiltProblem, expected a Problem, a bundled "
+                        "problem's name or a TOML file's path (it is built already: use it "
+                        "as it is)")  # fmt: skip
     if not isinstance(problem, Problem):
+        check_name_or_path(problem, "build: problem", "a Problem, ")
         problem = load_problem(problem)
     return _build(problem, threads)
 
 
-def minimize(problem: BuiltProblem | Objective, method: Any = "newton", **options: Any) -> Result:
-    """Minimise J (:func:`lienewton.solvers.minimize`, which documents ``options``).
+def minimize(
+    problem: BuiltProblem | Objective,
+    method: Any = "newton",
+    x0: np.ndarray | None = None,
+    tol: float = DEFAULT_TOL,
+    max_iter: int | None = None,
+    callback: Any = None,
+    **options: Any,
+) -> Result:
+    """Minimise J (:func:`lienewton.solvers.minimize`, which documents the arguments; the
+    same signature, positional ones included).
 
     Args:
         problem: what :func:`build` returned, or any
             :class:`~lienewton.solvers.objective.Objective`.
         method: a registered method name (``lienewton.solvers.METHODS``) or a callable.
-        options: ``x0``, ``tol``, ``max_iter``, ``callback``, ``criterion``, ``max_time``, ...
+        x0, tol, max_iter, callback: as :func:`lienewton.solvers.minimize`.
+        options: ``criterion``, ``max_time``, ``options``, ...
+    Raises:
+        TypeError: ``problem`` is a Problem, a name or a path (not built yet).
     """
+    if isinstance(problem, Problem | str | os.PathLike):
+        raise TypeError(f"minimize: problem: got {type(problem).__name__}, expected a "
+                        "BuiltProblem (lienewton.build(problem)) or an Objective")  # fmt: skip
     objective = problem.objective if isinstance(problem, BuiltProblem) else problem
-    return _minimize(objective, method, **options)
+    return _minimize(objective, method, x0, tol, max_iter, callback, **options)
 
 
 def validate(built: BuiltProblem, plan: Result | np.ndarray, **options: Any) -> Validation:
@@ -79,5 +103,4 @@ def validate(built: BuiltProblem, plan: Result | np.ndarray, **options: Any) -> 
         plan: a solver's :class:`~lienewton.solvers.Result` (its ``x``), or (N,) free
             control points.
     """
-    x = plan.x if isinstance(plan, Result) else plan
-    return _validate(built, x, **options)
+    return _validate(built, plan, **options)  # it unwraps (and checks) a Result's x

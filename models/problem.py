@@ -390,9 +390,21 @@ def robot_problems() -> list[Path]:
     return sorted(p for p in (bundled_dir() / "robots").glob("*.toml") if p.is_file())
 
 
+def check_name_or_path(value: Any, where: str, accepted: str = "") -> None:
+    """TypeError unless ``value`` is a ``str`` or a ``str`` ``os.PathLike`` (a bundled
+    problem's name or a TOML file's path); ``where`` names the function and argument,
+    ``accepted`` lists the other kinds the caller takes ("a Problem, ")."""
+    if isinstance(value, str) or (isinstance(value, os.PathLike)
+                                  and isinstance(os.fspath(value), str)):  # fmt: skip
+        return
+    raise TypeError(f"{where}: got {type(value).__name__}, expected {accepted}a bundled "
+                    "problem's name or a TOML file's path (str or os.PathLike)")
+
+
 def resolve_problem(name_or_path: str | os.PathLike) -> Path:
     """A bundled problem name (``two_link``, or a robot's such as ``arx5``) or a path to a
     TOML file -> its path."""
+    check_name_or_path(name_or_path, "resolve_problem: name_or_path")
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists() or os.sep in str(name_or_path):
         if not p.is_file():
@@ -546,6 +558,8 @@ def _plain(v: Any) -> Any:
     ``(lo, hi)`` bounds pass the file's checks)."""
     if isinstance(v, Mapping):
         return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, np.ndarray) and v.ndim == 0:  # np.array(1.0): a scalar
+        return _plain(v[()])
     if isinstance(v, tuple | list | np.ndarray):
         return [_plain(x) for x in v]
     if isinstance(v, np.bool_):
@@ -567,6 +581,12 @@ def _mjcf_path(o: _Origin, mjcf: Any) -> Path:
                     if o.python else "a file path")  # fmt: skip
         raise check.error(o.where, key, check.shown(mjcf), expected)
     mjcf = os.fspath(mjcf)
+    if o.python and mjcf.lstrip().startswith("<"):  # the XML text itself, not its path
+        raise ProblemError(
+            f"{o.where}: argument 'model': got an XML string, expected a file path, "
+            "'package:DIST/PATH', a mujoco.MjSpec (mujoco.MjSpec.from_string(xml)) or a "
+            "mujoco.MjModel"
+        )
     mpath = Path(mjcf)
     if mjcf.startswith(PACKAGE_PREFIX):
         return package_file(mjcf, o.where, key)
@@ -600,6 +620,15 @@ def _in_memory(o: _Origin, model: Any) -> tuple[str, bytes, str] | None:
     if isinstance(model, mujoco.MjSpec):
         try:
             m = model.copy().compile()
+            # MjSpec.copy drops an element whose target does not exist (a motor or an
+            # equality on an unknown joint) instead of refusing it: the original's compile
+            # gives MuJoCo's own refusal, and a copy that lost elements is never used
+            if _spec_counts(model) != _model_counts(m):
+                model.compile()
+                raise ValueError("the compiled copy lost elements of the spec (bodies, "
+                                 "joints, geoms, sites, actuators, tendons, sensors, "
+                                 f"equalities: {_spec_counts(model)} in the spec, "
+                                 f"{_model_counts(m)} compiled)")  # fmt: skip
         except ValueError as e:
             raise ProblemError(f"{o.where}: argument 'model': MuJoCo cannot compile the "
                                f"MjSpec: {' '.join(str(e).split())}") from None  # fmt: skip
@@ -615,6 +644,19 @@ def _in_memory(o: _Origin, model: Any) -> tuple[str, bytes, str] | None:
     mujoco.mj_saveModel(m, None, buf)
     label = f"<{kind} {name!r}>" if name else f"<{kind}>"
     return label, buf.tobytes(), name or "model"
+
+
+def _spec_counts(spec) -> tuple[int, ...]:
+    """The element counts of a ``mujoco.MjSpec`` that :func:`_model_counts` compares."""
+    return (len(spec.bodies), len(spec.joints), len(spec.geoms), len(spec.sites),
+            len(spec.actuators), len(spec.tendons), len(spec.sensors),
+            len(spec.equalities))  # fmt: skip
+
+
+def _model_counts(m) -> tuple[int, ...]:
+    """The same counts of a compiled ``mujoco.MjModel`` (``nbody`` includes the world, as
+    ``spec.bodies`` does)."""
+    return (m.nbody, m.njnt, m.ngeom, m.nsite, m.nu, m.ntendon, m.nsensor, m.neq)
 
 
 def _terminal(o: _Origin, term: Any) -> tuple[float, float] | None:
@@ -940,6 +982,7 @@ def load_problem(name_or_path: str | os.PathLike) -> Problem:
     Raises:
         ProblemError: naming the file, the key and what was expected.
     """
+    check_name_or_path(name_or_path, "load_problem: name_or_path")
     path = resolve_problem(name_or_path)
     return parse_problem(check.read_toml(path, "problem"), str(path), base=path.parent)
 

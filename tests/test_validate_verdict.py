@@ -442,7 +442,8 @@ def _two_link_validation(built, x):
 
 def test_the_reductions_keep_a_non_finite_value():
     """_worst: NaN or inf anywhere gives NaN, as a plan with a NaN control point gives NaN
-    (not 0) inverse-dynamics error and cost, and a FAIL verdict whose JSON is valid."""
+    (not 0) inverse-dynamics error and cost; ``validate`` itself refuses such a plan up
+    front (tests/test_hostile_round4_api.py), rather than replaying it to a FAIL."""
     assert math.isnan(V._worst([0.1, float("nan"), 0.2]))
     assert math.isnan(V._worst([float("inf"), 0.0]))
     assert V._worst([0.1, 0.3]) == 0.3 and V._worst([]) == 0.0
@@ -451,11 +452,8 @@ def test_the_reductions_keep_a_non_finite_value():
     x[3] = np.nan
     assert math.isnan(V.inverse_dynamics_error(built, x))
     assert math.isnan(V._residual(built, x))
-    v = V.validate(built, x, 2e-2)
-    assert v.verdict == "fail"
-    record = json.loads(json.dumps(v.to_json(), allow_nan=False))
-    failed = {c["name"] for c in record["criteria"] if not c["passed"]}
-    assert {"inverse_dynamics", "replay_error", "tracking_error"} <= failed
+    with pytest.raises(ProblemError, match=r"^validate: x: not finite \(NaN or inf at index 3\)"):
+        V.validate(built, x, 2e-2)
 
 
 def test_validate_of_a_problem_whose_solve_does_not_converge_exits_1(tmp_path, capsys):

@@ -57,6 +57,8 @@ JSON has no inf or NaN.
 from __future__ import annotations
 
 import math
+import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -699,15 +701,16 @@ def check_thresholds(thresholds: dict[str, float] | None) -> dict[str, float]:
     """:data:`THRESHOLDS` updated with ``thresholds``; ProblemError on an unknown name or a
     value that is not a number ≥ 0."""
     out = dict(THRESHOLDS)
+    if thresholds is not None and not isinstance(thresholds, Mapping):
+        raise ProblemError(f"thresholds: got {type(thresholds).__name__}, expected a mapping "
+                           f"of names ({', '.join(THRESHOLDS)}) to numbers >= 0, or None")
     for name, value in (thresholds or {}).items():
         if name not in THRESHOLDS:
             raise ProblemError(
                 f"threshold {name!r}: unknown; expected one of {', '.join(THRESHOLDS)}"
             )
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            v = math.nan
+        real = isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+        v = float(value) if real else math.nan
         if not v >= 0:
             raise ProblemError(f"threshold {name!r}: got {value!r}, expected a number >= 0")
         out[name] = v
@@ -789,6 +792,28 @@ def chosen_timestep(built, m0, x: np.ndarray, integrator: str = "rk4"):
     return stiffness, stiff.stable_timestep(t_f, bound)
 
 
+def check_plan(n: int, x: Any, where: str = "validate: x") -> np.ndarray:
+    """The plan x as a float (n,) array; ProblemError naming ``where`` unless x (or, for a
+    solver Result, its x) is an array of n finite real numbers (ints and floats; no bool,
+    no strings, no other shape: nothing is flattened or coerced)."""
+    from lienewton.solvers.result import Result
+
+    if isinstance(x, Result):
+        x, where = x.x, f"{where} (a Result's x)"
+    a = np.asarray(x) if isinstance(x, np.ndarray | list | tuple) else None
+    if a is None or a.dtype.kind not in "fiu":
+        got = type(x).__name__ if a is None else f"an array of dtype {a.dtype}"
+        raise ProblemError(f"{where}: got {got}, expected ({n},) finite real numbers")
+    if a.shape != (n,):
+        raise ProblemError(f"{where}: got shape {a.shape}, expected ({n},)")
+    a = a.astype(float)
+    if not np.all(np.isfinite(a)):
+        raise ProblemError(f"{where}: not finite (NaN or inf at index "
+                           f"{int(np.flatnonzero(~np.isfinite(a))[0])}), expected ({n},) "
+                           "finite real numbers")  # fmt: skip
+    return a
+
+
 def validate(
     built,
     x,
@@ -804,7 +829,10 @@ def validate(
 
     Args:
         built: the problem (:func:`lienewton.dynamics.build.build`); x: (N,) its free
-            control points.
+            control points (finite real numbers, exactly that shape), or a solver
+            :class:`~lienewton.solvers.Result` (its x).  Another x is ProblemError
+            (:func:`check_plan`), another ``built`` TypeError; ``timestep``, ``tracking``
+            and ``thresholds`` of the wrong type are ProblemError naming them.
         timestep: the default step dt, s (the replay also runs at dt/2); None: the
             largest step ≤ 2 ms that divides t_f and keeps RK4 stable for the smallest
             joint time constant along the plan, the tracking gains included
@@ -817,10 +845,21 @@ def validate(
         integrator: "rk4" (default) or "implicitfast" (MuJoCo's, damping implicit).
         tracking: run the tracking replay (the trackability criterion).
     """
+    from lienewton.dynamics.build import BuiltProblem
+
+    if not isinstance(built, BuiltProblem):
+        raise TypeError(f"validate: built: got {type(built).__name__}, expected a BuiltProblem "
+                        "(what lienewton.build returns)")  # fmt: skip
+    x = check_plan(built.objective.n, x)
+    if timestep is not None and not (
+            isinstance(timestep, numbers.Real) and not isinstance(timestep, bool | np.bool_)
+            and math.isfinite(timestep) and timestep > 0):  # fmt: skip
+        raise ProblemError(f"timestep: got {timestep!r}, expected a finite positive time in s "
+                           "or None")  # fmt: skip
+    if not isinstance(tracking, bool | np.bool_):
+        raise ProblemError(f"tracking: got {tracking!r}, expected True or False")
     th = check_thresholds(thresholds)
     check_applicable(built, thresholds)
-    if timestep is not None and not timestep > 0:
-        raise ProblemError(f"timestep: got {timestep!r}, expected a positive time in s")
     if timestep is not None:  # a window shorter than one step, refused before any work
         bounds.window_steps(window, timestep)
     obj = built.objective
