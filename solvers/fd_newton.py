@@ -33,6 +33,7 @@ def counted(fd: FiniteDifferenceObjective) -> Prepared:
         fun_calls=lambda: fd.fun_calls,
         grad_calls=(lambda: fd.grad_calls) if fd.derivatives == "grad" else None,
         bind_budget=fd.bind_budget,
+        bind_start=fd.bind_start,
     )
 
 

@@ -94,12 +94,16 @@ class Prepared:
             the tracker's own calls.
         bind_budget: Called with the tracker's budget check, for a wrapper that evaluates
             the problem many times per call (finite differences).
+        bind_start: Called with the tracker's ``provisional(x, f, g)``, for a wrapper
+            whose Hessian at x0 is many evaluations (finite differences): x0 is then
+            reportable, and a budget spent inside that Hessian ends the run there.
     """
 
     problem: Objective
     fun_calls: Callable[[], int] | None = None
     grad_calls: Callable[[], int] | None = None
     bind_budget: Callable[[Callable[[], None]], None] | None = None
+    bind_start: Callable[[Callable[[np.ndarray, float, np.ndarray], None]], None] | None = None
 
 
 def keyword_defaults(fn: Callable) -> dict[str, Any]:
@@ -233,9 +237,8 @@ def make_method(
             )
             if prepared.bind_budget is not None:
                 prepared.bind_budget(tracker.check_time)
-            bind_start = getattr(prepared.problem, "bind_start", None)
-            if bind_start is not None:  # fd_newton: x0 reportable before its FD Hessian
-                bind_start(tracker.provisional)
+            if prepared.bind_start is not None:  # fd_newton: x0 before its FD Hessian
+                prepared.bind_start(tracker.provisional)
             return tracker.run(lambda: loop(tracker, **loop_kw))
 
         if is_constrained(problem):
