@@ -347,3 +347,16 @@ def test_one_newton_iteration_per_side_needs_no_budget():
     )
     assert ratio.target == ">= 10" and ratio.met == (ratio.ratio >= 10)
     assert by["fd_newton dense / newton", "ratio solve"].target == ""
+
+
+def test_bench_history_names_the_stored_runs_it_does_not_show(tmp_path, capsys):
+    """A stored run without a ratio beside runs with one is said, not dropped unseen."""
+    _stored_run(tmp_path, "m1", 1, "2026-01-01T00:00:00", {"test_ours_a": (0.50, "lower")})
+    _stored_run(tmp_path, "m1", 2, "2026-01-02T00:00:00", {})
+    code = main(["bench-history", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert ("note: 1 stored run carried no ratio and is not shown: "
+            "m1/0002_abc_2026-01-02T00:00:00.json") in out
+    assert out.rstrip().endswith("1 runs, 1 ratios; latest run no ratio worsened beyond the "
+                                 "threshold")

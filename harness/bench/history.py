@@ -176,6 +176,11 @@ def parse_run(path: Path, data: dict) -> Run | None:
     return Run(path, stamp, commit_id or "-", path.parent.name, ratios)
 
 
+def stored(folder: Path) -> list[Path]:
+    """The pytest-benchmark run files under ``folder`` (``<machine>/NNNN_*.json``), sorted."""
+    return sorted(p for p in folder.glob("*/[0-9][0-9][0-9][0-9]_*.json") if p.is_file())
+
+
 def load_runs(folder: Path) -> list[Run]:
     """Every stored run under ``folder`` with at least one ratio, oldest first (never
     empty: a gate must not pass on nothing).
@@ -185,7 +190,7 @@ def load_runs(folder: Path) -> list[Run]:
             ratio, or a file is not a pytest-benchmark JSON (naming the file, the entry and
             what was expected: :func:`parse_run`).
     """
-    paths = sorted(p for p in folder.glob("*/[0-9][0-9][0-9][0-9]_*.json") if p.is_file())
+    paths = stored(folder)
     if not folder.is_dir() or not paths:
         raise HistoryError(
             f"{folder}: expected pytest-benchmark runs <machine>/NNNN_*.json (run "

@@ -231,6 +231,13 @@ def _bench_history(args: argparse.Namespace) -> int:
     runs = history.load_runs(args.dir)
     rows = history.history(runs, args.threshold, args.against)
     print(history.format_rows(rows))
+    shown = {r.path for r in runs}
+    left = [p for p in history.stored(args.dir) if p not in shown]
+    if left:  # stored runs that carry no ratio: said, not dropped without a word
+        names = ", ".join(str(p.relative_to(args.dir)) for p in left[:3])
+        more = f" and {len(left) - 3} more" if len(left) > 3 else ""
+        print(f"note: {len(left)} stored run{'s' if len(left) != 1 else ''} carried no ratio "
+              f"and {'are' if len(left) != 1 else 'is'} not shown: {names}{more}")
     latest = runs[-1] if runs else None
     worse = [r for r in rows if r.worse and r.run is latest]
     print(
