@@ -49,6 +49,7 @@ from lienewton.dynamics.assembly import assemble_banded
 from lienewton.dynamics.bspline import ClampedBSpline, Quadrature
 from lienewton.dynamics.nodes import SplineSampling
 from lienewton.dynamics.terms import DEFAULT_LIMIT_WEIGHT, TorqueCost
+from lienewton.models.arrays import real_array
 from lienewton.models.errors import InputError, LoopClosureError, ProblemError
 from lienewton.models.model import Model
 from lienewton.solvers.banded import BandedHessian
@@ -315,13 +316,10 @@ class TrajectoryObjective:
     def _checked(self, x) -> np.ndarray:
         """x as a float (N,) array, or InputError naming x (nothing flattened, no strings,
         no bool)."""
-        a = np.asarray(x) if isinstance(x, np.ndarray | list | tuple) else None
-        if a is None or a.dtype.kind not in "fiu":
-            got = type(x).__name__ if a is None else f"an array of dtype {a.dtype}"
-            raise InputError(f"x: got {got}, expected ({self.n},) real numbers")
+        a = real_array(x, "x", f"({self.n},) real numbers", InputError)
         if a.shape != self._x_shape:
             raise InputError(f"x: got shape {a.shape}, expected ({self.n},)")
-        return a.astype(float)
+        return a
 
     def parameters(self, C) -> np.ndarray:
         """The free x (N,) of all control points C (m, d): :meth:`control_points`' inverse

@@ -74,6 +74,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lienewton import solvers
+from lienewton.models.arrays import real_array
 from lienewton.models.errors import ProblemError
 from lienewton.solvers.result import Result
 
@@ -350,13 +351,9 @@ def _displacement(obj: TrajectoryObjective, bump: np.ndarray, a: np.ndarray) -> 
 def check_scale(scale: Any, d: int) -> np.ndarray:
     """``scale`` as a float (d,) array; ProblemError unless it is d finite real numbers
     > 0 (a zero σ_j would make the bumped starts duplicates of the two bases)."""
-    a = np.asarray(scale) if isinstance(scale, np.ndarray | list | tuple) else None
-    if a is None or a.dtype.kind not in "fiu":
-        got = type(scale).__name__ if a is None else f"an array of dtype {a.dtype}"
-        raise ProblemError(f"multistart: scale: got {got}, expected ({d},) finite numbers > 0")
+    a = real_array(scale, "multistart: scale", f"({d},) finite numbers > 0", ProblemError)
     if a.shape != (d,):
         raise ProblemError(f"multistart: scale has shape {a.shape}, expected ({d},)")
-    a = a.astype(float)
     if not np.all(np.isfinite(a) & (a > 0)):
         raise ProblemError(f"multistart: scale: got {a.tolist()}, expected ({d},) finite "
                            "numbers > 0")  # fmt: skip

@@ -80,6 +80,7 @@ from lienewton.harness.validation.replay_model import (
     replay_model,
 )
 from lienewton.harness.validation.rollout import Clamp, Replay, _ClampLog, force_law, replay
+from lienewton.models.arrays import real_array
 from lienewton.models.errors import ProblemError
 
 DEFAULT_WINDOW = 0.1  # s between restarts of the windowed replay
@@ -800,13 +801,9 @@ def check_plan(n: int, x: Any, where: str = "validate: x") -> np.ndarray:
 
     if isinstance(x, Result):
         x, where = x.x, f"{where} (a Result's x)"
-    a = np.asarray(x) if isinstance(x, np.ndarray | list | tuple) else None
-    if a is None or a.dtype.kind not in "fiu":
-        got = type(x).__name__ if a is None else f"an array of dtype {a.dtype}"
-        raise ProblemError(f"{where}: got {got}, expected ({n},) finite real numbers")
+    a = real_array(x, where, f"({n},) finite real numbers", ProblemError)
     if a.shape != (n,):
         raise ProblemError(f"{where}: got shape {a.shape}, expected ({n},)")
-    a = a.astype(float)
     if not np.all(np.isfinite(a)):
         raise ProblemError(f"{where}: not finite (NaN or inf at index "
                            f"{int(np.flatnonzero(~np.isfinite(a))[0])}), expected ({n},) "
