@@ -84,6 +84,7 @@ import numpy as np
 
 from lienewton.harness import refine
 from lienewton.harness.output import _UNITS, SOLVE_KEYS, SOLVE_SCHEMA, file_sha256
+from lienewton.harness.validation.stationarity import verdict
 from lienewton.models.errors import LieNewtonError
 from lienewton.models.problem import MAX_CONTROL_POINTS
 from lienewton.solvers.result import Status
@@ -512,10 +513,10 @@ def _stationarity(path: Path, block: Any) -> dict[str, Any]:
     stationary = block["stationary"]
     if not isinstance(stationary, bool):
         raise _error(path, "stationarity.stationary", stationary, "true or false")
-    r, v, c = out["residual"], out["violation"], out["complementarity"]
-    ok = r is not None and r <= out["threshold"]
-    if out["multipliers"]:  # with constraints the violation and complementarity too
-        ok = ok and v is not None and c is not None and v <= out["ctol"] and c <= out["ctol"]
+    # the measure's own rule; null (a measure that was not finite) fails it as NaN does
+    r, v, c = (math.nan if out[k] is None else out[k]
+               for k in ("residual", "violation", "complementarity"))
+    ok = verdict(r, v, c, out["threshold"], out["ctol"])
     if stationary != ok:
         why = "the residual is at most the threshold" + (
             " and the violation and complementarity at most ctol" if out["multipliers"] else "")

@@ -38,6 +38,13 @@ import scipy.sparse
 DEFAULT_CTOL = 1e-6  # per constraint row, in its units (the constraint spec's default)
 
 
+def verdict(residual: float, violation: float, complementarity: float, threshold: float,
+            ctol: float) -> bool:  # fmt: skip
+    """The rule of *stationary* (module docstring): residual ≤ threshold, violation and
+    complementarity ≤ ctol (both 0 without constraints); a NaN fails it."""
+    return bool(residual <= threshold and violation <= ctol and complementarity <= ctol)
+
+
 def ctol_of(options: Any) -> float:
     """The feasibility tolerance a run was given: its ``ctol`` option (a mapping of the
     method's options, or (key, value) pairs), else :data:`DEFAULT_CTOL`; the harness
@@ -180,7 +187,8 @@ def measure(
     cons = _constraints(objective)
     if cons is None:
         r = projected_residual(x, g, lo, hi)
-        return Stationarity(r, 0.0, 0.0, "", threshold, ctol, bool(r <= threshold))
+        return Stationarity(r, 0.0, 0.0, "", threshold, ctol,
+                            verdict(r, 0.0, 0.0, threshold, ctol))  # fmt: skip
     c, Jc = cons.jacobian(x)
     c = np.asarray(c, dtype=float)
     Jc = scipy.sparse.csr_array(Jc)
@@ -209,8 +217,8 @@ def measure(
         float(np.abs(np.minimum(np.where(has_up, np.maximum(lam, 0.0), 0.0), slack_up)).max()),
         float(np.abs(np.minimum(np.where(has_lo, np.maximum(-lam, 0.0), 0.0), slack_lo)).max()),
     )
-    ok = r <= threshold and violation <= ctol and comp <= ctol
-    return Stationarity(r, violation, comp, source, threshold, ctol, bool(ok))
+    return Stationarity(r, violation, comp, source, threshold, ctol,
+                        verdict(r, violation, comp, threshold, ctol))  # fmt: skip
 
 
 def measure_result(objective, result, *, tol: float, criterion: str = "absolute",
