@@ -221,12 +221,12 @@ def read_results(path: str | os.PathLike):
     return frame
 
 
-def _row_error(path: Path, frame, bad, column: str, expected: str) -> SweepError:
-    """The error naming the first row of ``bad`` (a bool mask): file, line, column."""
-    i = int(np.flatnonzero(np.asarray(bad, dtype=bool))[0])
-    got, status = bool(frame[column].iloc[i]), str(frame["status"].iloc[i])
-    return SweepError(f"{path}: line {i + 2}: column {column!r}: got {got} with status "
-                      f"{status!r}, expected {expected}")  # fmt: skip
+def _row_error(path: Path, bad: np.ndarray, column: str, got, expected: str) -> SweepError:
+    """The error naming the first row of ``bad`` (a bool mask): file, line, column;
+    ``got(i)`` the text of that row's cell."""
+    i = int(np.flatnonzero(bad)[0])
+    return SweepError(f"{path}: line {i + 2}: column {column!r}: got {got(i)}, expected "
+                      f"{expected(i) if callable(expected) else expected}")  # fmt: skip
 
 
 def check_rows(path: Path, frame) -> None:
@@ -240,37 +240,30 @@ def check_rows(path: Path, frame) -> None:
         return
     status = frame["status"].astype(str).to_numpy()
     converged = frame["converged"].to_numpy(dtype=bool)
-    claimed = status == "converged"
-    bad = converged != claimed
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise _row_error(path, frame, bad, "converged",
-                         f"{not converged[i]} (a run has converged exactly when its status "
-                         "is 'converged')")  # fmt: skip
     stationary = frame["stationary"].to_numpy(dtype=bool)
-    bad = stationary & (status == ERROR_STATUS)
-    if bad.any():
-        raise _row_error(path, frame, bad, "stationary",
-                         "False (an error row has no point to measure)")  # fmt: skip
     r = frame["stationarity"].to_numpy(dtype=float)
     tol = frame["stationarity_tol"].to_numpy(dtype=float)
-    with np.errstate(invalid="ignore"):
-        bad = stationary & ~(np.isfinite(r) & (r <= tol))
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise SweepError(
-            f"{path}: line {i + 2}: column 'stationarity': got {float(r[i])!r} on a "
-            "stationary row, expected a finite number at most its stationarity_tol "
-            f"{float(tol[i])!r} (the harness's verdict is that test)"
-        )
     cost = frame["cost"].to_numpy(dtype=float)
-    bad = stationary & ~np.isfinite(cost)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise SweepError(
-            f"{path}: line {i + 2}: column 'cost': got {float(cost[i])!r} on a stationary row, "
-            "expected a finite number (the harness measured a finite J at that run's point)"
-        )
+    with np.errstate(invalid="ignore"):
+        rules = (
+            (converged != (status == "converged"), "converged",
+             lambda i: f"{converged[i]} with status {status[i]!r}",
+             lambda i: f"{not converged[i]} (a run has converged exactly when its status is "
+                       "'converged')"),
+            (stationary & (status == ERROR_STATUS), "stationary",
+             lambda i: f"{stationary[i]} with status {status[i]!r}",
+             "False (an error row has no point to measure)"),
+            (stationary & ~(np.isfinite(r) & (r <= tol)), "stationarity",
+             lambda i: f"{float(r[i])!r} on a stationary row",
+             lambda i: f"a finite number at most its stationarity_tol {float(tol[i])!r} "
+                       "(the harness's verdict is that test)"),
+            (stationary & ~np.isfinite(cost), "cost",
+             lambda i: f"{float(cost[i])!r} on a stationary row",
+             "a finite number (the harness measured a finite J at that run's point)"),
+        )  # fmt: skip
+    for bad, column, got, expected in rules:
+        if bad.any():
+            raise _row_error(path, bad, column, got, expected)
 
 
 class ResultsFile:
