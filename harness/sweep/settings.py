@@ -24,6 +24,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from lienewton.harness.output import file_sha256
 from lienewton.harness.report.folder import atomic_write_text
 from lienewton.harness.sweep.spec import RunSpec, SweepError
 
@@ -33,23 +34,15 @@ FORMAT = 1
 _PLACES = ("source", "mjcf", "mjb")
 
 
-def _text(value: Any) -> str:
-    return repr(value)
-
-
 def problem_record(problem) -> dict[str, str]:
     """A problem's definition as field -> text, with ``model_sha256`` of its model file
     (of the MJB bytes for an in-memory model; ``"unreadable"`` if the file cannot be read,
     which the run itself then reports)."""
-    out = {f.name: _text(getattr(problem, f.name)) for f in dataclasses.fields(problem)
+    out = {f.name: repr(getattr(problem, f.name)) for f in dataclasses.fields(problem)
            if f.name not in _PLACES}  # fmt: skip
-    data = problem.mjb
-    if data is None:
-        try:
-            data = Path(problem.mjcf).read_bytes()
-        except OSError:
-            data = None
-    out["model_sha256"] = "unreadable" if data is None else hashlib.sha256(data).hexdigest()
+    digest = (file_sha256(problem.mjcf) if problem.mjb is None
+              else hashlib.sha256(problem.mjb).hexdigest())  # fmt: skip
+    out["model_sha256"] = digest or "unreadable"
     return out
 
 
@@ -57,19 +50,21 @@ def run_record(spec: RunSpec) -> dict[str, str]:
     """A run's settings outside its run id, as key -> text (the sweep file's key names)."""
     return {
         "problem": spec.problem.name,
-        "tol": _text(spec.tol),
-        "criterion": _text(spec.criterion),
-        "max_iter": _text(spec.max_iter),
-        "max_time": _text(spec.max_time),
-        "perturbation": _text(spec.perturbation),
-        "options": _text(dict(spec.options)),
+        "tol": repr(spec.tol),
+        "criterion": repr(spec.criterion),
+        "max_iter": repr(spec.max_iter),
+        "max_time": repr(spec.max_time),
+        "perturbation": repr(spec.perturbation),
+        "options": repr(dict(spec.options)),
     }
 
 
 def record(specs: Iterable[RunSpec]) -> dict[str, Any]:
     """The whole record of a sweep's runs (what :func:`write` stores)."""
     specs = list(specs)
-    problems = {s.problem.name: problem_record(s.problem) for s in specs}
+    # one record (and one read of its model file) per problem, not per run of the grid
+    unique = {s.problem.name: s.problem for s in specs}
+    problems = {name: problem_record(p) for name, p in unique.items()}
     return {"format": FORMAT, "problems": problems,
             "runs": {s.run_id: run_record(s) for s in specs}}  # fmt: skip
 
