@@ -1369,7 +1369,7 @@ def _unused_notes(problem: Problem, model: Model, loop, coupled, limits,
     whose dependent joints have none), ``[cost] limit_weight`` without soft force limits,
     ``[limits] actuators``/``joints`` modes other than "hard" without any limit of their
     kind, and a URDF's ``<limit effort>`` (not applied: :func:`urdf_effort_note`)."""
-    from lienewton.models.mjcf import urdf_effort_limits, urdf_effort_note
+    from lienewton.models.mjcf import urdf_effort_note
 
     out = []
     if problem.range_weight != _default("range_weight"):
@@ -1403,7 +1403,7 @@ def _unused_notes(problem: Problem, model: Model, loop, coupled, limits,
         out.append(f'[limits] joints = "{problem.limits_joints}" has nothing to act on: the '
                    "model has no dependent joint with an MJCF range (a coupling's follower, a "
                    "closed chain's passive joint) and no URDF velocity limit")  # fmt: skip
-    efforts = {name: v for name, v in urdf_effort_limits(model.source, model.xml).items()
+    efforts = {name: v for name, v in model.urdf_effort
                if name not in problem.force_limits and name not in problem.torque_limits}
     if efforts and not model.actuators:
         out.append(urdf_effort_note(efforts))

@@ -194,11 +194,25 @@ def urdf_velocity_limits(source: str | None, xml: str | None) -> dict[str, float
         ModelError: the URDF is not well-formed XML, or a ``velocity`` is not a finite
             number >= 0, naming the file and the joint.
     """
+    return urdf_limits(source, xml)[0]
+
+
+def urdf_limits(source: str | None, xml: str | None
+                ) -> tuple[dict[str, float], dict[str, str]]:  # fmt: skip
+    """(joint name -> ``<limit velocity>``, joint name -> the ``<limit effort>`` text as
+    written) of one URDF, read and parsed once; two empty dicts for MJCF.  The loader keeps
+    both on the model (``Model.velocity_limit``, ``Model.urdf_effort``).  MuJoCo's URDF
+    import applies a joint's effort to an actuator's forcerange only, and a URDF has no
+    actuators, so the plan does not apply it (:func:`urdf_effort_note`).
+
+    Raises:
+        ModelError: as :func:`urdf_velocity_limits`.
+    """
     found = _urdf_root(source, xml, "velocity")
     if found is None:
-        return {}
+        return {}, {}
     root, where = found
-    out = {}
+    velocity, effort = {}, {}
     for joint in root.findall("joint"):
         limit = joint.find("limit")
         name = joint.get("name")
@@ -210,8 +224,10 @@ def urdf_velocity_limits(source: str | None, xml: str | None) -> dict[str, float
             raise ModelError(f"{where}: {element}: <limit> velocity={v:g}; expected a number "
                              ">= 0 (0: no limit)")  # fmt: skip
         if v > 0:
-            out[name] = v
-    return out
+            velocity[name] = v
+        if limit.get("effort") is not None:
+            effort[name] = limit.get("effort", "").strip()
+    return velocity, effort
 
 
 def _urdf_root(source: str | None, xml: str | None, what: str):
@@ -237,25 +253,6 @@ def _urdf_root(source: str | None, xml: str | None, what: str):
     except ElementTree.ParseError as e:  # MuJoCo read it, but the limits would be lost
         raise ModelError(f"{where}: not a well-formed URDF (XML): {e}; expected XML whose "
                          f"<limit {what}> can be read") from None  # fmt: skip
-
-
-def urdf_effort_limits(source: str | None, xml: str | None) -> dict[str, str]:
-    """joint name -> the ``<limit effort>`` text of a URDF file or text, as written; empty
-    for MJCF.  MuJoCo's URDF import applies a joint's effort to an actuator's forcerange
-    only, and a URDF has no actuators, so the plan does not apply it
-    (:func:`urdf_effort_note`)."""
-    try:
-        found = _urdf_root(source, xml, "effort")
-    except ModelError:  # the velocity reader names the malformed file when it loads
-        return {}
-    if found is None:
-        return {}
-    out = {}
-    for joint in found[0].findall("joint"):
-        limit, name = joint.find("limit"), joint.get("name")
-        if limit is not None and name is not None and limit.get("effort") is not None:
-            out[name] = limit.get("effort", "").strip()
-    return out
 
 
 def urdf_effort_note(efforts: dict[str, str]) -> str:
@@ -555,8 +552,9 @@ def from_mjmodel(
         for k in range(m.nkey)
     )  # fmt: skip
     vmax = np.full(n, np.inf)
+    efforts: dict[str, str] = {}
     if velocity_limits is None:
-        velocity_limits = urdf_velocity_limits(source, xml)
+        velocity_limits, efforts = urdf_limits(source, xml)
     for name, v in velocity_limits.items():
         if name in names:
             vmax[names.index(name)] = float(v)
@@ -578,6 +576,7 @@ def from_mjmodel(
         bodies=bodies,
         sites=tuple(sites),
         velocity_limit=vmax,
+        urdf_effort=tuple(efforts.items()),
         equalities=tuple(equalities),
         actuators=actuators,
         tendons=tendons,

@@ -232,6 +232,8 @@ class Model:
         sites: MuJoCo's sites, in MuJoCo's order (each on a body of ``bodies``).
         velocity_limit: (n,) the largest |q̇| of each joint, rad/s or m/s (a URDF's
             ``<limit velocity>``; MJCF has none), inf where none is declared.
+        urdf_effort: (joint name, ``<limit effort>`` text) of a URDF's joints, which the plan
+            does not apply (MuJoCo applies effort to actuators only); empty for MJCF.
         keyframe_states: (name, (n,) qvel, (na,) act, (nu,) ctrl) of each keyframe, in the
             order of ``keyframes``: what a keyframe sets besides the pose (a plan that
             starts or ends at a keyframe starts and ends at rest).
@@ -263,6 +265,7 @@ class Model:
     xml: str | None = None
     sites: tuple[Site, ...] = ()
     velocity_limit: np.ndarray | None = None
+    urdf_effort: tuple[tuple[str, str], ...] = ()
     keyframe_states: tuple[tuple[str, np.ndarray, np.ndarray, np.ndarray], ...] = ()
     _children: tuple[tuple[int, ...], ...] = field(default=(), repr=False)
 

@@ -403,7 +403,7 @@ def describe(path: str, ignore: Sequence[str] = ()) -> ModelInfo:
             info.unsupported = [_finding_from_error(str(e), str(p))]
     else:
         info.ignored = list(getattr(model, "ignored", ()))
-        efforts = mjcf.urdf_effort_limits(str(p), None)
+        efforts = dict(model.urdf_effort)
         if efforts and not model.actuators:  # as solve's note (build._unused_notes)
             info.ignored.append(mjcf.urdf_effort_note(efforts))
         from lienewton.dynamics.build import model_actuation  # issue 24: passive joints
