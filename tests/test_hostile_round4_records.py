@@ -24,10 +24,10 @@ import csv
 import hashlib
 import io
 import json
-import shutil
 from pathlib import Path
 
 import pytest
+from hostile_files import copy_pair, finished_sweep, refused, run, write_record
 
 from lienewton.harness.cli.app import main
 from lienewton.harness.report import staging
@@ -36,20 +36,6 @@ from lienewton.harness.sweep import run as sweeps
 from lienewton.harness.sweep import store
 from lienewton.harness.sweep.spec import SweepError
 from lienewton.harness.validation import record
-
-NEWTON = 'name = "a"\nproblems = ["two_link"]\nsolvers = ["newton"]\n'
-
-
-def run(capsys, *argv) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def refused(code: int, out: str, err: str, message: str) -> None:
-    """Exit 2, nothing on stdout, and exactly the one line ``lienewton: error: <message>``."""
-    assert (code, out) == (2, ""), (code, out, err)
-    assert err == f"lienewton: error: {message}\n", err
 
 
 def _solve(*extra: str) -> tuple[int, dict]:
@@ -68,13 +54,6 @@ def records() -> dict[str, tuple[int, dict]]:
             "claim": _solve("--solver", "scipy_trust_exact", "--option", "gtol=1e10")}  # fmt: skip
 
 
-def write(path: Path, rec: dict, **changes) -> Path:
-    rec = copy.deepcopy(rec)
-    rec.update(changes)
-    path.write_text(json.dumps(rec))
-    return path
-
-
 # -- item 2: a claim of convergence the harness did not confirm ------------------------------
 
 
@@ -86,7 +65,7 @@ def test_a_record_the_harness_found_not_stationary_is_not_an_optimum(records, tm
     assert st["stationary"] is False and st["residual"] > 100 * st["threshold"]
     # the method's claim, as `solve --json` writes it (set here, so that the test holds
     # whatever the writer's status of such a run becomes)
-    path = write(tmp_path / "claim.json", rec, converged=True, status="converged")
+    path = write_record(tmp_path / "claim.json", rec, converged=True, status="converged")
     why = (f"scipy_trust_exact claims converged, but the harness check found it NOT "
            f"stationary: residual ‖pg‖ {st['residual']:.3e} (threshold "
            f"{st['threshold']:.3g})")  # fmt: skip
@@ -103,7 +82,7 @@ def test_a_record_the_harness_found_not_stationary_is_not_an_optimum(records, tm
 def test_a_converged_stationary_record_is_still_an_optimum(records, tmp_path):
     _, rec = records["ok"]
     assert rec["stationarity"]["stationary"] is True
-    built, x, checked = record.load_plan(write(tmp_path / "ok.json", rec))
+    built, x, checked = record.load_plan(write_record(tmp_path / "ok.json", rec))
     assert checked.not_converged is None and checked.stationarity["stationary"] is True
     # a record without the block (written before the harness measured) is judged on
     # converged alone
@@ -165,7 +144,7 @@ def test_the_stationarity_block_is_checked_by_type_and_shape(records, tmp_path, 
         block.update(change)
     else:
         block = change
-    path = write(tmp_path / "s.json", rec, stationarity=block)
+    path = write_record(tmp_path / "s.json", rec, stationarity=block)
     refused(*run(capsys, "validate", path), f"{path}: {message}")
 
 
@@ -211,7 +190,7 @@ def test_a_record_naming_another_problem_file_says_its_hash_is_not_the_records(r
     other = tmp_path / "other.toml"
     other.write_text(Path(rec["problem_file"]).read_text() + "\n# another problem\n")
     got = hashlib.sha256(other.read_bytes()).hexdigest()
-    path = write(tmp_path / "other.json", rec, problem_file=str(other))
+    path = write_record(tmp_path / "other.json", rec, problem_file=str(other))
     refused(*run(capsys, "validate", path),
             f"{path}: key 'problem_sha256': {other} hashes to sha256 {got[:12]}…, not the "
             f"record's {rec['problem_sha256'][:12]}… (its content is not the one the record "
@@ -224,18 +203,7 @@ def test_a_record_naming_another_problem_file_says_its_hash_is_not_the_records(r
 @pytest.fixture(scope="module")
 def converged(tmp_path_factory) -> Path:
     """A finished one-run sweep (Newton on the two-link, converged, stationary)."""
-    folder = tmp_path_factory.mktemp("converged")
-    (folder / "a.toml").write_text(NEWTON)
-    out = folder / "results.csv"
-    sweeps.run_sweep(sweeps.load_sweep(folder / "a.toml"), out, progress=False, record=False)
-    return out
-
-
-def copy_pair(results: Path, folder: Path) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    for src in (results, sweeps.companions(results)["iterations"]):
-        shutil.copy(src, folder / src.name)
-    return folder / results.name
+    return finished_sweep(tmp_path_factory.mktemp("converged"))
 
 
 def edit_row(path: Path, **cells: str) -> None:

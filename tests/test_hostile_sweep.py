@@ -6,10 +6,10 @@ Tiny grids on the bundled two-link; every file under ``tmp_path``; no timing ass
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import pytest
+from hostile_files import NEWTON, copy_pair, finished_sweep
 
 from lienewton import solvers
 from lienewton.dynamics.build import build
@@ -22,7 +22,6 @@ from lienewton.solvers.errors import SolverError
 
 ROOT = Path(__file__).resolve().parents[1]
 
-NEWTON = 'name = "a"\nproblems = ["two_link"]\nsolvers = ["newton"]\n'
 BFGS = 'name = "b"\nproblems = ["two_link"]\nsolvers = ["bfgs"]\nmax_iter = 3\n'
 RUN_ID = "two_link|newton|m9|k3|q10|s0"
 
@@ -41,18 +40,7 @@ def refused(message: str) -> str:
 @pytest.fixture(scope="module")
 def converged(tmp_path_factory) -> Path:
     """A finished one-run sweep (Newton on the two-link, converged): its results.csv."""
-    folder = tmp_path_factory.mktemp("converged")
-    (folder / "a.toml").write_text(NEWTON)
-    out = folder / "results.csv"
-    sweeps.run_sweep(sweeps.load_sweep(folder / "a.toml"), out, progress=False, record=False)
-    return out
-
-
-def copy_pair(results: Path, folder: Path) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    for src in (results, sweeps.companions(results)["iterations"]):
-        shutil.copy(src, folder / src.name)
-    return folder / results.name
+    return finished_sweep(tmp_path_factory.mktemp("converged"))
 
 
 def snapshot(folder: Path) -> dict[str, bytes]:

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import copy
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from hostile_files import refused, run, write_record
 
 from lienewton.dynamics.build import build
 from lienewton.harness.cli.app import main
@@ -31,18 +31,6 @@ STATUSES = ("converged, max_iter, budget_exhausted, line_search_failed, non_fini
             "indefinite, callback_stop, infeasible")  # fmt: skip
 FINITE = "a finite number (within a float's range, |x| <= 1.8e308)"
 BIG = 10**400  # JSON allows it; float() of it overflows
-
-
-def run(capsys, *argv) -> tuple[int, str, str]:
-    code = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def refused(code: int, out: str, err: str, message: str) -> None:
-    """Exit 2, nothing on stdout, and exactly the one line ``lienewton: error: <message>``."""
-    assert (code, out) == (2, ""), (code, out, err)
-    assert err == f"lienewton: error: {message}\n", err
 
 
 @pytest.fixture(scope="module")
@@ -61,14 +49,6 @@ def records(tmp_path_factory) -> dict[str, dict]:
     return out
 
 
-def write(path: Path, rec: dict, **changes) -> Path:
-    """``rec`` with ``changes`` (key -> value) written to ``path`` as a record would be."""
-    rec = copy.deepcopy(rec)
-    rec.update(changes)
-    path.write_text(json.dumps(rec))
-    return path
-
-
 # -- 1. a record whose run did not converge ---------------------------------------------------
 
 
@@ -78,7 +58,7 @@ def test_a_record_whose_run_did_not_converge_exits_1_naming_its_status(records, 
     is printed, said to be on the plan as recorded) and exits 1 too, with one stderr line."""
     nc = records["nc"]
     assert nc["code"] == 1 and nc["record"]["status"] == "max_iter"  # the solve's own account
-    path = write(tmp_path / "nc.json", nc["record"])
+    path = write_record(tmp_path / "nc.json", nc["record"])
     code, out, err = run(capsys, "validate", path)
     assert code == 1
     assert err == (f"lienewton: {path}: newton did not converge (max_iter, 3 iterations); the "
@@ -95,7 +75,8 @@ def test_a_record_whose_run_did_not_converge_exits_1_naming_its_status(records, 
 def test_a_converged_record_says_its_plan_converged(records, tmp_path, capsys):
     ok = records["ok"]
     assert ok["code"] == 0
-    code, out, _ = run(capsys, "validate", write(tmp_path / "ok.json", ok["record"]), "--json")
+    path = write_record(tmp_path / "ok.json", ok["record"])
+    code, out, _ = run(capsys, "validate", path, "--json")
     v = json.loads(out)
     assert (code, v["verdict"], v["plan_converged"]) == (0, "pass", True)
 
@@ -104,9 +85,9 @@ def test_a_refinement_that_did_not_converge_is_not_an_optimum(records, tmp_path)
     """`solve --refine` exits 1 when its refinement stops short, even if the finest level
     converged: the record says so in its "refinement" block, and load_plan keeps it."""
     block = {"converged": False, "status": "max_levels"}
-    path = write(tmp_path / "r.json", records["ok"]["record"], refinement=block)
+    path = write_record(tmp_path / "r.json", records["ok"]["record"], refinement=block)
     assert record.load_plan(path)[2].not_converged == "its refinement did not converge (max_levels)"
-    path = write(tmp_path / "r.json", records["ok"]["record"])
+    path = write_record(tmp_path / "r.json", records["ok"]["record"])
     assert record.load_plan(path)[2].not_converged is None
 
 
@@ -197,14 +178,14 @@ def test_an_edited_record_field_is_refused_by_key(records, tmp_path, capsys, cas
     base = records["nc" if case == "converged but max_iter" else "ok"]["record"]
     if callable(value):
         value = value(base)
-    path = write(tmp_path / "r.json", base, **{key: value})
+    path = write_record(tmp_path / "r.json", base, **{key: value})
     message = message.replace("{problem_file}", base["problem_file"])
     refused(*run(capsys, "validate", path), f"{path}: key {message}")
 
 
 def test_the_auditors_nc_edit_is_refused_at_its_first_edited_key(records, tmp_path, capsys):
     """nc_edit.json of the audit: five fields edited at once; the first checked is named."""
-    path = write(tmp_path / "nc_edit.json", records["nc"]["record"], converged="banana",
+    path = write_record(tmp_path / "nc_edit.json", records["nc"]["record"], converged="banana",
                  status=42, iterations=-5, weights=[1e9, 1e9], units=["furlong", "parsec"])
     refused(*run(capsys, "validate", path),
             f"{path}: key 'converged': got 'banana' (str), expected true or false")
@@ -215,7 +196,7 @@ def test_the_auditors_nc_edit_is_refused_at_its_first_edited_key(records, tmp_pa
 
 def test_a_window_shorter_than_the_chosen_step_is_refused_before_any_replay(records, tmp_path,
                                                                             capsys):  # fmt: skip
-    path = write(tmp_path / "ok.json", records["ok"]["record"])
+    path = write_record(tmp_path / "ok.json", records["ok"]["record"])
     refused(*run(capsys, "validate", path, "--window", "1e-9", "--threshold", "replay_error=0"),
             "--window: got 1e-09 s, shorter than the chosen replay step dt = 0.002 s; expected "
             "a window of at least one step, >= 0.002 s (a longer one is rounded to a whole "
@@ -276,7 +257,7 @@ def test_a_rounded_window_prints_the_window_it_used(two_link_plan):
 def test_a_record_is_read_as_one_whatever_its_name(records, tmp_path, capsys, name):
     """Read as a record (by suffix in any case, or by content): its edited weights are
     refused by key, which only the record reader does (the TOML reader said "not valid TOML")."""
-    path = write(tmp_path / name, records["ok"]["record"], weights=[2.0, 1.0])
+    path = write_record(tmp_path / name, records["ok"]["record"], weights=[2.0, 1.0])
     refused(*run(capsys, "validate", path),
             f"{path}: key 'weights': got [2.0, 1.0], expected [1.0, 1.0], the problem's force "
             "weights ([cost] weights)")  # fmt: skip
@@ -314,7 +295,7 @@ def test_loop_residual_on_a_tree_is_refused_before_the_solve(capsys):
 
 
 def test_loop_residual_on_a_tree_record_is_refused_before_any_replay(records, tmp_path, capsys):
-    path = write(tmp_path / "ok.json", records["ok"]["record"])
+    path = write_record(tmp_path / "ok.json", records["ok"]["record"])
     refused(*run(capsys, "validate", path, "--threshold", "loop_residual=1"), LOOP)
 
 
